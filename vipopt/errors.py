@@ -1,0 +1,38 @@
+"""Exceptions raised by vipopt.
+
+Every input problem is a :class:`DesignError` (a ``ValueError``) whose message is one line that
+names the file, the key, what was expected and what was found. The command-line interface prints
+that line and exits with code 2.
+"""
+
+__all__ = ["VipoptError", "DesignError", "SolverFailed"]
+
+
+class VipoptError(Exception):
+    """Base class of all vipopt errors."""
+
+
+class DesignError(VipoptError, ValueError):
+    """An input file or argument is invalid.
+
+    Parameters
+    ----------
+    message : str
+        What was expected and what was found.
+    source : str, optional
+        The file the input came from.
+    key : str, optional
+        Dotted key inside the file, for example ``"payload.mass_kg"``.
+    """
+
+    def __init__(self, message, source=None, key=None):
+        self.source = None if source is None else str(source)
+        self.key = key
+        self.detail = message
+        parts = [p for p in (self.source, key) if p]
+        prefix = ": ".join(parts)
+        super().__init__(f"{prefix}: {message}" if prefix else message)
+
+
+class SolverFailed(VipoptError, RuntimeError):
+    """A numerical solver did not return a usable answer."""

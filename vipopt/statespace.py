@@ -1,0 +1,87 @@
+"""Frequency responses of the transmissibility matrix G(s) (Eqs. 13-14).
+
+G(jw) maps the CMG wrench on the payload u = [F_d; T_d] to the wrench reaching the bus
+F_e = [force; torque about o_b]. Three ways of computing it are offered; they agree to rounding
+error and the tests check that:
+
+``"flexible"`` (default)
+    Rigid-body modes removed exactly (they do not deform the struts, so they never reach F_e);
+    a batched solve of (-w^2 M_f + jw C_f + K_f) on the flexible subspace. Exact at w = 0.
+``"direct"``
+    Batched solve of (-w^2 M + jw C + K) x = U u, then F_e = (K_e + jw C_e) x. Singular at w = 0.
+``"statespace"``
+    Eq. 14 literally, C_z (jw I - A)^-1 B, by a batched linear solve (never by diagonalising the
+    defective A).
+"""
+
+import numpy as np
+
+from .design import DIRECTIONS
+
+__all__ = ["frequency_response", "FlexibleSystem"]
+
+
+class FlexibleSystem:
+    """Pre-factored flexible-subspace matrices of a model, for repeated evaluation.
+
+    Parameters
+    ----------
+    model : StructuralModel
+    """
+
+    def __init__(self, model):
+        Q = model.flexible_basis
+        self.Mf = Q.T @ model.M @ Q
+        self.Cf = Q.T @ model.C @ Q
+        self.Kf = Q.T @ model.K @ Q
+        self.Uf = Q.T @ model.U
+        self.Kef = model.K_e @ Q
+        self.Cef = model.C_e @ Q
+
+    def response(self, omega_rad_s, inputs=slice(None), outputs=slice(None)):
+        """G(jw) for the given angular frequencies (rad/s), shape (len(w), n_out, n_in)."""
+        w = np.atleast_1d(np.asarray(omega_rad_s, float))
+        jw = 1j * w[:, None, None]
+        Z = -(w[:, None, None] ** 2) * self.Mf + jw * self.Cf + self.Kf
+        rhs = np.broadcast_to(self.Uf[:, inputs], (len(w),) + self.Uf[:, inputs].shape)
+        eta = np.linalg.solve(Z, rhs)
+        out = self.Kef[outputs] + jw * self.Cef[outputs]
+        return out @ eta
+
+
+def frequency_response(model, freq_hz, method="flexible"):
+    """Transmissibility matrix G(j 2 pi f) of Eq. 14.
+
+    Parameters
+    ----------
+    model : StructuralModel
+    freq_hz : array_like
+        Frequencies (Hz).
+    method : {"flexible", "direct", "statespace"}
+        See the module docstring.
+
+    Returns
+    -------
+    ndarray, shape (len(freq_hz), 6, 6), complex
+        Rows are outputs, columns inputs, both ordered x, y, z, rx, ry, rz.
+    """
+    w = 2 * np.pi * np.atleast_1d(np.asarray(freq_hz, float))
+    if method == "flexible":
+        return FlexibleSystem(model).response(w)
+    if method == "direct":
+        jw = 1j * w[:, None, None]
+        Z = -(w[:, None, None] ** 2) * model.M + jw * model.C + model.K
+        x = np.linalg.solve(Z, np.broadcast_to(model.U, (len(w),) + model.U.shape))
+        return (model.K_e + jw * model.C_e) @ x
+    if method == "statespace":
+        A, B, Cz, D = model.state_space()
+        n = A.shape[0]
+        Z = 1j * w[:, None, None] * np.eye(n) - A
+        X = np.linalg.solve(Z, np.broadcast_to(B, (len(w),) + B.shape))
+        return Cz @ X + D
+    raise ValueError(f"method: expected one of 'flexible', 'direct', 'statespace', found {method!r}")
+
+
+def direction_index(direction):
+    """Index 0..5 of a direction name x, y, z, rx, ry, rz."""
+    return DIRECTIONS.index(direction)
