@@ -190,3 +190,31 @@ def torque_deviations(model, band_max_hz=2.0, rtol=1e-9):
         else:
             out[name] = TorqueDeviation(down, low.omega_rad_s / TWO_PI, top.value, low.value)
     return out
+
+
+def response_grid_hz(models, freq_min_hz, freq_max_hz, points=2000):
+    """A log-spaced frequency grid refined around every lightly damped mode.
+
+    Around each pole's damped frequency w_d the grid holds points at w_d (1 + k zeta) for
+    k = -4 .. 4, so a resonance of damping ratio zeta is drawn at its true height however
+    lightly damped. Use it for plots; requirements use exact extrema instead.
+
+    Parameters
+    ----------
+    models : StructuralModel or list of StructuralModel
+    freq_min_hz, freq_max_hz : float
+    points : int
+        Number of log-spaced points before refinement.
+    """
+    if not isinstance(models, (list, tuple)):
+        models = [models]
+    f = [np.geomspace(freq_min_hz, freq_max_hz, points)]
+    for model in models:
+        A, _, _, _ = model.flexible_state_space()
+        for p in np.linalg.eigvals(A):
+            if p.imag <= 0:
+                continue
+            zeta = max(-p.real / abs(p), 1e-9)
+            f.append(p.imag / TWO_PI * (1.0 + zeta * np.linspace(-4, 4, 17)))
+    f = np.unique(np.concatenate(f))
+    return f[(f >= freq_min_hz) & (f <= freq_max_hz)]

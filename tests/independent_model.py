@@ -1,0 +1,272 @@
+"""Independent cross-implementation of the linear VIP model, used only as a test oracle.
+
+Written without reading vipopt's own model code (``structure``, ``statespace``, ``arrays``,
+``geometry``); it takes nothing from vipopt but the input values of a :class:`vipopt.design.Design`.
+It builds the model a different way from the paper's closed-form blocks (Eqs. 7-12, seed paper):
+
+- the mass matrix comes from the kinetic energy: each rigid body's mass-centre velocity and
+  angular velocity written as linear maps of x', and each panel discretised into Gauss-quadrature
+  point masses whose absolute velocity (rigid bus motion plus A^T phi q') is summed as m v^T v;
+- the strut elongation rows come from finite differences of the exact nonlinear strut lengths
+  |P_i(x) - Q_i(x)|, with the rotations applied as exact rotation matrices;
+- the cantilever modes come from the roots of cos(b) cosh(b) = -1, normalised numerically;
+- the transmissibility comes from a direct solve of (-w^2 M + j w C + K) X = B at each frequency.
+
+Sketch (body frame, z up)::
+
+          o_u + p_i  ____payload____   t, th_p
+                     \\  /\\  /\\  /      six axial spring-dashpots k_i, c_i
+          o_b + r_db + q_i ~~base~~
+                      [   bus   ]==== panel (array frame: span along y, normal along x)
+                        o_b           b, th_b; q_f relative to the bus (hybrid coordinates)
+
+Coordinates x = [t (3), th_p (3), b (3), th_b (3), q_f (array by array)].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import brentq
+from scipy.spatial.transform import Rotation
+
+__all__ = [
+    "OracleModel",
+    "beam_root",
+    "beam_shape",
+    "oracle_model",
+    "transmissibility",
+    "natural_frequencies_hz",
+]
+
+RIGID_DOF = 12
+
+
+def _skew(v):
+    """Cross-product matrix: _skew(a) @ b == np.cross(a, b)."""
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+# ----------------------------------------------------------------------------------------------
+# Cantilever beam and St Venant torsion mode shapes
+# ----------------------------------------------------------------------------------------------
+
+def beam_root(n):
+    """n-th root (n = 1, 2, ...) of cos(b) cosh(b) = -1, the clamped-free beam eigenvalue."""
+    f = lambda b: np.cos(b) + 1.0 / np.cosh(b)  # same roots, bounded
+    lo = max((n - 1) * np.pi, 1e-9)
+    return brentq(f, lo, n * np.pi, xtol=1e-15, rtol=4 * np.finfo(float).eps, maxiter=200)
+
+
+def beam_shape(n, xi):
+    """Un-normalised n-th clamped-free Euler-Bernoulli mode at xi = y / L (tip value > 0 for n odd).
+
+    psi = cosh(b xi) - cos(b xi) - sigma (sinh(b xi) - sin(b xi)), sigma = (cosh b + cos b) /
+    (sinh b + sin b), with cosh - sigma sinh evaluated without cancellation.
+    """
+    b = beam_root(n)
+    xi = np.asarray(xi, float)
+    den = np.sinh(b) + np.sin(b)
+    one_minus_sigma = (np.sin(b) - np.cos(b) - np.exp(-b)) / den
+    sigma = 1.0 - one_minus_sigma
+    u = b * xi
+    hyper = 0.5 * np.exp(u) * one_minus_sigma + 0.5 * np.exp(-u) * (1.0 + sigma)
+    return hyper - np.cos(u) + sigma * np.sin(u)
+
+
+def _torsion_shape(n, xi):
+    return np.sin((2 * n - 1) * np.pi * np.asarray(xi, float) / 2.0)
+
+
+# ----------------------------------------------------------------------------------------------
+# Panels as point masses
+# ----------------------------------------------------------------------------------------------
+
+def _panel_points(array, n_span, n_width):
+    """Gauss-Legendre point masses over the panel: array-frame positions (N, 3), masses (N,), and
+    the out-of-plane (array x) displacement of each mass-normalised mode at each point (N, m)."""
+    L, W = float(array.span_m), float(array.width_m)
+    gy, wy = np.polynomial.legendre.leggauss(n_span)
+    gz, wz = np.polynomial.legendre.leggauss(n_width)
+    y = 0.5 * L * (gy + 1.0)
+    z = 0.5 * W * gz
+    Y, Z = np.meshgrid(y, z, indexing="ij")
+    area_w = np.outer(0.5 * L * wy, 0.5 * W * wz)  # sums to L * W
+    dm = (array.mass_kg / (L * W)) * area_w.ravel()
+    pos = np.column_stack([np.zeros(Y.size), Y.ravel(), Z.ravel()])
+
+    kinds = array.mode_kinds
+    if kinds is None:
+        raise ValueError("the oracle only handles arrays given by mode_kinds")
+    if len(kinds) != len(array.frequencies_hz):
+        raise ValueError(f"expected one mode kind per frequency ({len(array.frequencies_hz)}), "
+                         f"found {len(kinds)}")
+    shapes = []
+    count = {"bending": 0, "torsion": 0}
+    for kind in kinds:
+        count[kind] += 1
+        n = count[kind]
+        xi = pos[:, 1] / L
+        if kind == "bending":
+            raw = beam_shape(n, xi)
+        elif kind == "torsion":
+            raw = pos[:, 2] * _torsion_shape(n, xi)  # displacement along x = z * theta
+        else:
+            raise ValueError(f"unknown mode kind {kind!r}")
+        shapes.append(raw / np.sqrt(np.sum(dm * raw**2)))  # int phi^2 dm = 1
+    return pos, dm, np.column_stack(shapes) if shapes else np.zeros((len(dm), 0))
+
+
+# ----------------------------------------------------------------------------------------------
+# Model
+# ----------------------------------------------------------------------------------------------
+
+@dataclass
+class OracleModel:
+    """Second-order model M x'' + C x' + K x = B u, output y = W diag(k + c d/dt) J x.
+
+    Attributes
+    ----------
+    M, C, K : ndarray, shape (n, n)
+    B : ndarray, shape (n, 6)
+        Input map for u = [F at o_u (N); torque on the payload (N m)].
+    J : ndarray, shape (N, n)
+        Linearised strut elongation rows (d = J x).
+    W : ndarray, shape (6, N)
+        Unit wrench on the bus per unit strut tension: [s_i; (r_db + q_i) x s_i].
+    k, c : ndarray, shape (N,)
+        Strut stiffness (N/m) and damping (N s/m).
+    """
+
+    M: np.ndarray
+    C: np.ndarray
+    K: np.ndarray
+    B: np.ndarray
+    J: np.ndarray
+    W: np.ndarray
+    k: np.ndarray
+    c: np.ndarray
+
+
+def _rigid_body_mass(mass, inertia_cm, cm_offset):
+    """6x6 mass matrix of a rigid body in [translation of reference point, rotation] coordinates.
+
+    T = 1/2 m |v_cm|^2 + 1/2 w^T I_cm w with v_cm = v_ref + w x c = [E, -c^x] [v_ref; w].
+    """
+    Lv = np.hstack([np.eye(3), -_skew(np.asarray(cm_offset, float))])
+    Lw = np.hstack([np.zeros((3, 3)), np.eye(3)])
+    return mass * Lv.T @ Lv + Lw.T @ np.asarray(inertia_cm, float) @ Lw
+
+
+def _strut_lengths(design, x12):
+    """Exact strut lengths |P_i - Q_i| for rigid-body coordinates x12 (the arrays do not move
+    the joints)."""
+    s = design.struts
+    r_db = np.asarray(design.bus.base_platform_offset_m, float)
+    r_u = r_db + np.array([0.0, 0.0, float(s.joint_plane_separation_m)])
+    t, th_p, b, th_b = x12[0:3], x12[3:6], x12[6:9], x12[9:12]
+    Rp = Rotation.from_rotvec(th_p).as_matrix()
+    Rb = Rotation.from_rotvec(th_b).as_matrix()
+    P = r_u + t + np.asarray(s.upper_joints_m, float) @ Rp.T
+    Q = b + (r_db + np.asarray(s.lower_joints_m, float)) @ Rb.T
+    return np.linalg.norm(P - Q, axis=1)
+
+
+def _elongation_rows(design, step=1e-4):
+    """d l_i / d x12 at x = 0 by a fourth-order central difference of the exact lengths."""
+    n_struts = design.struts.count
+    J = np.zeros((n_struts, RIGID_DOF))
+    for j in range(RIGID_DOF):
+        e = np.zeros(RIGID_DOF)
+        e[j] = step
+        J[:, j] = (-_strut_lengths(design, 2 * e) + 8 * _strut_lengths(design, e)
+                   - 8 * _strut_lengths(design, -e) + _strut_lengths(design, -2 * e)) / (12 * step)
+    return J
+
+
+def oracle_model(design, n_span=48, n_width=6):
+    """Build the oracle model of a design.
+
+    Parameters
+    ----------
+    design : vipopt.design.Design
+    n_span, n_width : int
+        Gauss points per panel along the span and the width.
+    """
+    arrays = tuple(design.arrays)
+    n_modes = [len(a.frequencies_hz) for a in arrays]
+    n = RIGID_DOF + sum(n_modes)
+    M = np.zeros((n, n))
+    C = np.zeros((n, n))
+    K = np.zeros((n, n))
+
+    p, bus = design.payload, design.bus
+    M[0:6, 0:6] = _rigid_body_mass(p.mass_kg, p.inertia_kg_m2, p.mass_centre_offset_m)
+    M[6:12, 6:12] = _rigid_body_mass(bus.mass_kg, bus.inertia_kg_m2, bus.mass_centre_offset_m)
+
+    # Panels: the bus data already count the panel mass as rigid, so only the coupling and
+    # modal parts of each panel's kinetic energy are added.
+    start = RIGID_DOF
+    for a, m in zip(arrays, n_modes):
+        A = np.asarray(a.rotation, float)
+        pos_f, dm, phi = _panel_points(a, n_span, n_width)
+        r_body = np.asarray(a.position_m, float) + pos_f @ A  # rows: A^T r_f
+        normal_body = A[0, :]  # A^T e_x
+        sl = slice(start, start + m)
+        for r, w, ph in zip(r_body, dm, phi):
+            # velocity of the point: b' - r^x th_b' + normal * (phi . q')
+            V = np.zeros((3, n))
+            V[:, 6:9] = np.eye(3)
+            V[:, 9:12] = -_skew(r)
+            V[:, sl] = np.outer(normal_body, ph)
+            Mp = w * V.T @ V
+            Mp[6:12, 6:12] = 0.0  # rigid panel mass is in the bus data
+            M += Mp
+        omega = 2 * np.pi * np.asarray(a.frequencies_hz, float)
+        zeta = np.broadcast_to(np.asarray(a.damping_ratio, float), omega.shape)
+        K[sl, sl] += np.diag(omega**2)
+        C[sl, sl] += np.diag(2 * zeta * omega)
+        start += m
+
+    s = design.struts
+    k = np.asarray(s.stiffness_n_per_m, float)
+    c = np.asarray(s.damping_n_s_per_m, float)
+    J = np.zeros((s.count, n))
+    J[:, :RIGID_DOF] = _elongation_rows(design)
+    K += J.T @ (k[:, None] * J)
+    C += J.T @ (c[:, None] * J)
+
+    # Output wrench on the bus about o_b from the rest geometry.
+    r_db = np.asarray(bus.base_platform_offset_m, float)
+    r_u = r_db + np.array([0.0, 0.0, float(s.joint_plane_separation_m)])
+    P0 = r_u + np.asarray(s.upper_joints_m, float)
+    Q0 = r_db + np.asarray(s.lower_joints_m, float)
+    S = (P0 - Q0) / np.linalg.norm(P0 - Q0, axis=1)[:, None]  # bus -> payload
+    W = np.vstack([S.T, np.cross(Q0, S).T])
+
+    B = np.zeros((n, 6))
+    B[0:6, 0:6] = np.eye(6)
+    return OracleModel(M=M, C=C, K=K, B=B, J=J, W=W, k=k, c=c)
+
+
+def transmissibility(model, freq_hz):
+    """G(j w) = F_e / u by direct solves, shape (n_freq, 6, 6), rows outputs, columns inputs."""
+    freq_hz = np.atleast_1d(np.asarray(freq_hz, float))
+    out = np.empty((len(freq_hz), 6, 6), complex)
+    for i, f in enumerate(freq_hz):
+        w = 2 * np.pi * f
+        Z = -w**2 * model.M + 1j * w * model.C + model.K
+        X = np.linalg.solve(Z, model.B)
+        tension = (model.k + 1j * w * model.c)[:, None] * (model.J @ X)
+        out[i] = model.W @ tension
+    return out
+
+
+def natural_frequencies_hz(M, K, n_rigid=6):
+    """Undamped natural frequencies (Hz), the rigid-body modes dropped, ascending."""
+    from scipy.linalg import eigh
+
+    lam = eigh(K, M, eigvals_only=True)
+    lam = np.sort(lam)
+    return np.sqrt(np.clip(lam[n_rigid:], 0.0, None)) / (2 * np.pi), lam[:n_rigid]

@@ -1,0 +1,5 @@
+"""python -m vipopt."""
+
+from .cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,130 @@
+"""Command-line interface: a map of subcommands.
+
+Exit codes: 0 success (for ``check``: every requirement holds), 1 a requirement fails,
+2 bad input (one line on stderr naming the file and the key; nothing is written).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+
+from .errors import DesignError
+
+__all__ = ["main"]
+
+EXAMPLES = """\
+examples:
+  vipopt run studies/paper_reproduction.toml        reproduce the paper's figures into results/
+  vipopt run studies/*.toml --results-dir /tmp/r    run several studies elsewhere
+  vipopt evaluate studies/paper_design.toml         requirement table and modes of a design
+  vipopt evaluate studies/paper_design.toml --json  the same as one JSON object
+  vipopt check studies/paper_design.toml            exit 0 if every requirement holds, else 1
+"""
+
+
+def _setup_run(p):
+    p.add_argument("studies", nargs="+", metavar="STUDY", help="study files (TOML)")
+    p.add_argument("--results-dir", default="results", help="root of the results folders (default: results)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def _cmd_run(args):
+    from .study import load_study, run_study
+
+    studies = [load_study(path) for path in args.studies]  # validate all before writing anything
+    for study in studies:
+        out = run_study(study, args.results_dir, quiet=args.quiet)
+        print(f"{study.name}: wrote {out}/")
+    return 0
+
+
+def _setup_design(p):
+    p.add_argument("design", metavar="DESIGN", help="design file (TOML)")
+
+
+def _fmt(v):
+    return "inf" if v == math.inf else "-inf" if v == -math.inf else f"{v:.5g}"
+
+
+def _table(ev):
+    lines = [f"{'requirement':<26} {'value':>11} {'lower':>9} {'upper':>9} {'slack':>11}  result"]
+    for r in ev.requirements:
+        lines.append(f"{r.name:<26} {_fmt(r.value):>11} {_fmt(r.lower):>9} {_fmt(r.upper):>9} "
+                     f"{_fmt(r.slack):>11}  {'pass' if r.passed else 'FAIL'}")
+    lines.append(f"feasible: {ev.feasible}")
+    return "\n".join(lines)
+
+
+def _cmd_evaluate(args):
+    from .design import DIRECTIONS, load_design
+    from .requirements import evaluate
+    from .report import _jsonable
+
+    ev = evaluate(load_design(args.design))
+    if args.json:
+        print(json.dumps(_jsonable(ev.to_json_dict()), indent=2))
+        return 0
+    print("coupled modes:")
+    for f, z in zip(ev.natural_frequencies_hz, ev.damping_ratios):
+        print(f"  {f:10.4f} Hz   damping ratio {z:.4f}")
+    print("\ndirection  corner (Hz)  peak |G| f>=100 Hz")
+    for d in DIRECTIONS:
+        print(f"  {d:<8} {ev.corner_frequencies[d].freq_hz:10.3f}  {ev.isolation_peaks[d].transmissibility:12.5f}")
+    print("\n" + _table(ev))
+    return 0
+
+
+def _setup_evaluate(p):
+    _setup_design(p)
+    p.add_argument("--json", action="store_true", help="print one JSON object (infinite values as null)")
+
+
+def _cmd_check(args):
+    from .design import load_design
+    from .requirements import evaluate
+
+    ev = evaluate(load_design(args.design))
+    print(_table(ev))
+    return 0 if ev.feasible else 1
+
+
+COMMANDS = {
+    "run": (_setup_run, _cmd_run, "run study files and write results/<study>/"),
+    "evaluate": (_setup_evaluate, _cmd_evaluate, "evaluate one design file"),
+    "check": (_setup_design, _cmd_check, "check a design against its requirements (exit 0/1/2)"),
+}
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit code 2, as for bad files
+        self.exit(2, f"vipopt: error: {message}\n")
+
+
+def build_parser():
+    """The argument parser of the ``vipopt`` command."""
+    parser = _Parser(prog="vipopt", description="Design-space optimisation of a passive vibration "
+                     "isolation platform for CMGs on a satellite with flexible solar arrays.",
+                     epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for name, (setup, _run, help_text) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text, epilog=EXAMPLES,
+                           formatter_class=argparse.RawDescriptionHelpFormatter)
+        setup(p)
+    return parser
+
+
+def main(argv=None):
+    """Entry point; returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 2
+    try:
+        return COMMANDS[args.command][1](args)
+    except DesignError as exc:
+        print(f"vipopt: error: {exc}", file=sys.stderr)
+        return 2

@@ -1,0 +1,47 @@
+"""Plots. Each function draws on a given Axes (``ax=``) and never calls ``show()``."""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["plot_transmissibility", "new_figure"]
+
+
+def new_figure(nrows=1, ncols=1, **kwargs):
+    """A figure from the non-interactive backend (safe on machines without a display)."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    kwargs.setdefault("figsize", (6.4 * ncols if ncols > 1 else 7.0, 4.2 * nrows))
+    kwargs.setdefault("constrained_layout", True)
+    return plt.subplots(nrows, ncols, **kwargs)
+
+
+def plot_transmissibility(freq_hz, transmissibility, ax, label=None, limits=None, **kwargs):
+    """Draw |G| against frequency on log axes.
+
+    Parameters
+    ----------
+    freq_hz, transmissibility : array_like
+    ax : matplotlib.axes.Axes
+    label : str, optional
+    limits : dict, optional
+        ``{"isolation_band_min_hz": 100, "max_transmissibility": 0.1, "torque_band_max_hz": 2,
+        "max_torque_deviation": 0.1}`` draws the requirement regions.
+    """
+    ax.loglog(freq_hz, transmissibility, label=label, **kwargs)
+    if limits:
+        f_iso = limits.get("isolation_band_min_hz")
+        if f_iso is not None:
+            ax.plot([f_iso, np.max(freq_hz)], [limits["max_transmissibility"]] * 2, "k--", lw=1)
+            ax.axvline(f_iso, color="0.6", lw=0.8, ls=":")
+        f_tq = limits.get("torque_band_max_hz")
+        if f_tq is not None:
+            eps = limits["max_torque_deviation"]
+            ax.fill_between([np.min(freq_hz), f_tq], 1 - eps, 1 + eps, color="g", alpha=0.12, lw=0)
+    ax.set_xlabel("frequency (Hz)")
+    ax.set_ylabel("transmissibility |G|")
+    ax.grid(True, which="both", alpha=0.3)
+    return ax

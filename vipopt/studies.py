@@ -1,0 +1,395 @@
+"""Study kinds: ``evaluate`` and ``paper_reproduction``.
+
+Each kind is a :class:`Kind` with its option specs, an optional cross-option check and a runner
+``run(study, out_dir, quiet) -> dict`` that writes into ``out_dir`` and returns extra run.json
+entries.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+import pandas as pd
+
+from .analysis import corner_frequencies, isolation_peaks, response_grid_hz, torque_deviations
+from .design import DIRECTIONS, design_to_toml
+from .plots import new_figure, plot_transmissibility
+from .report import write_csv, write_json
+from .requirements import evaluate
+from .statespace import frequency_response
+from .study import OptionSpec, require_increasing
+from .structure import build_model
+
+__all__ = ["KINDS", "Kind", "PAPER"]
+
+#: Numbers printed in the seed paper (Sect. 3.2 and Table 1), for side-by-side comparison.
+PAPER = {
+    "corner_freq_min_hz": 6.83,
+    "corner_freq_max_hz": 11.5,
+    "corner_freq_rz_hz": 11.5,
+    "max_transmissibility_above_100hz": 0.1,
+}
+
+
+@dataclass(frozen=True)
+class Kind:
+    """A study kind."""
+
+    options: tuple
+    run: Callable
+    validate: Callable | None = None
+    help: str = ""
+
+
+KINDS = {}
+
+
+def register(name, options, run, validate=None, help=""):
+    """Add a study kind to :data:`KINDS`."""
+    KINDS[name] = Kind(tuple(options), run, validate, help)
+
+
+def _progress(iterable, quiet, desc, total=None):
+    from tqdm import tqdm
+
+    return tqdm(iterable, desc=desc, total=total, disable=quiet, leave=False)
+
+
+# ----------------------------------------------------------------------------------------------
+# evaluate
+# ----------------------------------------------------------------------------------------------
+
+_FREQ_OPTIONS = (
+    OptionSpec("freq_min_hz", "number", 1e-2, "positive"),
+    OptionSpec("freq_max_hz", "number", 1e3, "positive"),
+    OptionSpec("points", "int", 1500, "positive"),
+)
+
+
+def _validate_freq(options, source, section):
+    require_increasing(options, "freq_min_hz", "freq_max_hz", source, section)
+
+
+def requirement_table(evaluation):
+    """The requirement rows of an evaluation as a DataFrame."""
+    return pd.DataFrame(
+        [{"requirement": r.name, "value": r.value, "lower": r.lower, "upper": r.upper,
+          "slack": r.slack, "passed": r.passed, "at_freq_hz": r.freq_hz}
+         for r in evaluation.requirements])
+
+
+def _run_evaluate(study, out, quiet):
+    design, o = study.design, study.options
+    model = build_model(design)
+    ev = evaluate(design, model)
+    write_json(ev.to_json_dict(), out / "evaluation.json")
+    write_csv(requirement_table(ev), out / "requirements.csv")
+    f = response_grid_hz(model, o["freq_min_hz"], o["freq_max_hz"], o["points"])
+    G = np.abs(np.diagonal(frequency_response(model, f), axis1=1, axis2=2))
+    write_csv(pd.DataFrame({"freq_hz": f, **{f"transmissibility_{d}": G[:, i] for i, d in enumerate(DIRECTIONS)}}),
+              out / "transmissibility.csv")
+    fig, ax = new_figure()
+    for i, d in enumerate(DIRECTIONS):
+        plot_transmissibility(f, G[:, i], ax, label=d, limits=_limits(design) if i == 0 else None)
+    ax.legend(ncol=3)
+    ax.set_title(f"{study.name}: transmissibility, every direction")
+    fig.savefig(out / "transmissibility.png", dpi=130)
+    lines = [f"# {study.name}", "", f"Design: `{study.design_path.name}`. Feasible: **{ev.feasible}**.", "",
+             "| requirement | value | lower | upper | slack | pass |", "|---|---|---|---|---|---|"]
+    for r in ev.requirements:
+        lines.append(f"| {r.name} | {r.value:.5g} | {r.lower:.4g} | {r.upper:.4g} | {r.slack:.4g} | "
+                     f"{'yes' if r.passed else 'NO'} |")
+    (out / "summary.md").write_text("\n".join(lines) + "\n")
+    return {"feasible": ev.feasible}
+
+
+def _limits(design):
+    r = design.requirements
+    return {"isolation_band_min_hz": r.isolation_band_min_hz, "max_transmissibility": r.max_transmissibility,
+            "torque_band_max_hz": r.torque_band_max_hz, "max_torque_deviation": r.max_torque_deviation}
+
+
+register("evaluate", _FREQ_OPTIONS, _run_evaluate, _validate_freq,
+         "requirements, modes and transmissibility of one design")
+
+
+# ----------------------------------------------------------------------------------------------
+# paper_reproduction
+# ----------------------------------------------------------------------------------------------
+
+_PAPER_OPTIONS = (
+    OptionSpec("fig4_array_fundamentals_hz", "numbers", [0.005, 0.05, 0.5, 1.0], "positive"),
+    OptionSpec("fig5_array_fundamental_hz", "number", 1.0, "positive"),
+    OptionSpec("fig5_array_damping_ratios", "numbers", [0.001, 0.0015, 0.007, 0.02, 0.05], "unit_interval"),
+    OptionSpec("freq_min_hz", "number", 1e-3, "positive"),
+    OptionSpec("freq_max_hz", "number", 1e3, "positive"),
+    OptionSpec("points", "int", 2500, "positive"),
+)
+
+
+def _theta_z_curves(design, variants, o):
+    models = [build_model(v) for v in variants]
+    f = response_grid_hz(models, o["freq_min_hz"], o["freq_max_hz"], o["points"])
+    rz = DIRECTIONS.index("rz")
+    return f, [np.abs(frequency_response(m, f)[:, rz, rz]) for m in models], models
+
+
+def _curve_metrics(design, model):
+    req = design.requirements
+    tq = torque_deviations(model, req.torque_band_max_hz)["rz"]
+    iso = isolation_peaks(model, req.isolation_band_min_hz, ("rz",))["rz"]
+    return tq, iso
+
+
+def _sensitivity(design):
+    """Corner frequencies against the inputs the paper does not state."""
+    rows = []
+
+    def add(name, value, unit, d):
+        c = corner_frequencies(d)
+        freqs = [c[k].freq_hz for k in DIRECTIONS]
+        rows.append({"input": name, "value": value, "unit": unit,
+                     "corner_min_hz": min(freqs), "corner_max_hz": max(freqs),
+                     "corner_rz_hz": c["rz"].freq_hz,
+                     "rz_mode_natural_freq_hz": c["rz"].mode_natural_freq_hz})
+
+    base = design
+    for h in (0.30, base.struts.joint_plane_separation_m, 0.40, 0.45):
+        add("joint_plane_separation_m", h, "m",
+            base.replace(struts=dataclasses.replace(base.struts, joint_plane_separation_m=h)))
+    for cz in (0.0, 0.05, 0.10, 0.15):
+        add("payload.mass_centre_offset_m[z]", cz, "m",
+            base.replace(payload=dataclasses.replace(base.payload, mass_centre_offset_m=np.array([0.0, 0.0, cz]))))
+    for rz in (0.0, 0.5, 0.75, 1.0):
+        add("bus.base_platform_offset_m[z]", rz, "m",
+            base.replace(bus=dataclasses.replace(base.bus, base_platform_offset_m=np.array([0.0, 0.0, rz]))))
+    return pd.DataFrame(rows)
+
+
+def _run_paper(study, out, quiet):
+    design, o = study.design, study.options
+    steps = _progress(range(5), quiet, "paper study", total=5)
+    steps_iter = iter(steps)
+
+    # Fig. 4: theta_z transmissibility for several array fundamental frequencies.
+    next(steps_iter)
+    fundamentals = o["fig4_array_fundamentals_hz"]
+    variants = [design.with_arrays(fundamental_hz=f0) for f0 in fundamentals]
+    f, curves, models = _theta_z_curves(design, variants, o)
+    write_csv(pd.concat([pd.DataFrame({"array_fundamental_hz": f0, "freq_hz": f, "transmissibility": g,
+                                       "transmissibility_db": 20 * np.log10(g)})
+                         for f0, g in zip(fundamentals, curves)]), out / "fig4_theta_z_vs_array_frequency.csv")
+    metrics4 = []
+    for f0, v, m in zip(fundamentals, variants, models):
+        tq, iso = _curve_metrics(v, m)
+        metrics4.append({"array_fundamental_hz": f0, "torque_deviation_below_2hz": tq.deviation,
+                         "torque_deviation_freq_hz": tq.freq_hz, "max_transmissibility_below_2hz": tq.max_transmissibility,
+                         "peak_transmissibility_above_100hz": iso.transmissibility})
+    metrics4 = pd.DataFrame(metrics4)
+    write_csv(metrics4, out / "fig4_metrics.csv")
+    ncols = 2 if len(fundamentals) > 1 else 1
+    nrows = int(np.ceil(len(fundamentals) / ncols))
+    fig, axes = new_figure(nrows, ncols, squeeze=False)
+    for k, (f0, g) in enumerate(zip(fundamentals, curves)):
+        ax = axes.flat[k]
+        plot_transmissibility(f, g, ax, limits=_limits(design), color="C0")
+        ax.set_title(f"({chr(97 + k)}) array fundamental {f0:g} Hz")
+    for ax in list(axes.flat)[len(fundamentals):]:
+        ax.set_visible(False)
+    fig.suptitle(r"Fig. 4: $\theta_z$ transmissibility against array fundamental frequency")
+    fig.savefig(out / "fig4_theta_z_vs_array_frequency.png", dpi=130)
+
+    # Fig. 5: theta_z at one fundamental frequency for several damping ratios.
+    next(steps_iter)
+    f5 = o["fig5_array_fundamental_hz"]
+    zetas = o["fig5_array_damping_ratios"]
+    variants5 = [design.with_arrays(fundamental_hz=f5, damping_ratio=z) for z in zetas]
+    f_5, curves5, models5 = _theta_z_curves(design, variants5, o)
+    write_csv(pd.concat([pd.DataFrame({"array_damping_ratio": z, "freq_hz": f_5, "transmissibility": g,
+                                       "transmissibility_db": 20 * np.log10(g)})
+                         for z, g in zip(zetas, curves5)]), out / "fig5_theta_z_vs_array_damping.csv")
+    metrics5 = []
+    for z, v, m in zip(zetas, variants5, models5):
+        tq, iso = _curve_metrics(v, m)
+        metrics5.append({"array_damping_ratio": z, "torque_deviation_below_2hz": tq.deviation,
+                         "max_transmissibility_below_2hz": tq.max_transmissibility,
+                         "torque_deviation_freq_hz": tq.freq_hz})
+    metrics5 = pd.DataFrame(metrics5)
+    write_csv(metrics5, out / "fig5_metrics.csv")
+    fig, ax = new_figure()
+    for z, g in zip(zetas, curves5):
+        plot_transmissibility(f_5, g, ax, label=f"damping ratio {100 * z:g} %")
+    plot_transmissibility(f_5[:1], curves5[0][:1], ax, limits=_limits(design))
+    ax.set_xlim(0.1, 100)
+    ax.legend()
+    ax.set_title(rf"Fig. 5: $\theta_z$ transmissibility, array fundamental {f5:g} Hz")
+    fig.savefig(out / "fig5_theta_z_vs_array_damping.png", dpi=130)
+
+    # Corner frequencies and attenuation above 100 Hz beside the paper's numbers.
+    next(steps_iter)
+    corners = corner_frequencies(design)
+    model = build_model(design)
+    iso = isolation_peaks(model, design.requirements.isolation_band_min_hz)
+    rows = []
+    for d in DIRECTIONS:
+        c = corners[d]
+        rows.append({
+            "direction": d,
+            "corner_freq_hz": c.freq_hz,
+            "paper_corner_freq_hz": PAPER["corner_freq_rz_hz"] if d == "rz" else np.nan,
+            "paper_corner_range_min_hz": PAPER["corner_freq_min_hz"],
+            "paper_corner_range_max_hz": PAPER["corner_freq_max_hz"],
+            "peak_transmissibility_at_corner": c.peak_transmissibility,
+            "mode_natural_freq_hz": c.mode_natural_freq_hz,
+            "mode_energy_fraction": c.energy_fraction,
+            "peak_transmissibility_above_100hz": iso[d].transmissibility,
+            "attenuation_above_100hz_pct": 100 * (1 - iso[d].transmissibility),
+            "paper_required_attenuation_above_100hz_pct": 100 * (1 - PAPER["max_transmissibility_above_100hz"]),
+        })
+    table = pd.DataFrame(rows)
+    write_csv(table, out / "corner_frequencies_and_attenuation.csv")
+
+    next(steps_iter)
+    sens = _sensitivity(design)
+    write_csv(sens, out / "sensitivity_to_unstated_inputs.csv")
+
+    # Every direction of the paper design (the README picture).
+    f_all = response_grid_hz(model, 1e-2, 1e3, 2000)
+    G = np.abs(np.diagonal(frequency_response(model, f_all), axis1=1, axis2=2))
+    fig, ax = new_figure()
+    for i, d in enumerate(DIRECTIONS):
+        plot_transmissibility(f_all, G[:, i], ax, label=d, limits=_limits(design) if i == 0 else None)
+    ax.legend(ncol=3)
+    ax.set_title("Paper design: transmissibility in every direction (arrays at 1.02 Hz, 0.7 %)")
+    fig.savefig(out / "transmissibility_all_directions.png", dpi=130)
+    write_csv(pd.DataFrame({"freq_hz": f_all, **{f"transmissibility_{d}": G[:, i] for i, d in enumerate(DIRECTIONS)}}),
+              out / "transmissibility_all_directions.csv")
+
+    next(steps_iter)
+    ev = evaluate(design, model)
+    write_json(ev.to_json_dict(), out / "evaluation.json")
+    (out / "summary.md").write_text(_paper_summary(design, table, sens, metrics4, metrics5, ev))
+    steps.close()
+    return {"feasible": ev.feasible}
+
+
+def _paper_summary(design, table, sens, m4, m5, ev):
+    t = table.set_index("direction")
+    fmin, fmax = t["corner_freq_hz"].min(), t["corner_freq_hz"].max()
+    top = t["corner_freq_hz"].idxmax()
+    nat = t["mode_natural_freq_hz"]
+    cp = sens[sens["input"].str.startswith("payload")]
+    hh = sens[sens["input"].str.startswith("joint_plane")]
+    rd = sens[sens["input"].str.startswith("bus")]
+    lines = [
+        "# Paper reproduction: frequency-domain results (seed paper Sect. 3.2, Figs. 4-5)",
+        "",
+        "All numbers below were computed by `vipopt run studies/paper_reproduction.toml` from",
+        "`studies/paper_design.toml`; the paper's values are quoted from its Section 3.2.",
+        "",
+        "## Corner frequencies (arrays rigid, as in the paper)",
+        "",
+        "Definition: the frequency of the exact maximum of |G_ii| (the isolator resonance). The",
+        "undamped natural frequency of the dominant suspension mode is given beside it.",
+        "",
+        "| direction | corner (Hz) | mode natural freq. (Hz) | peak |G_ii| | paper (Hz) |",
+        "|---|---|---|---|---|",
+    ]
+    for d in DIRECTIONS:
+        r = t.loc[d]
+        paper = "11.5" if d == "rz" else "in 6.83-11.5"
+        lines.append(f"| {d} | {r.corner_freq_hz:.3f} | {r.mode_natural_freq_hz:.3f} | "
+                     f"{r.peak_transmissibility_at_corner:.3f} | {paper} |")
+    lines += [
+        "",
+        f"Ours: {fmin:.2f}-{fmax:.2f} Hz, highest in {top} ({t.loc[top, 'corner_freq_hz']:.2f} Hz). "
+        f"Paper: 6.83-11.5 Hz, highest in theta_z (11.5 Hz).",
+        "",
+        f"- **theta_z** comes out at {t.loc['rz', 'corner_freq_hz']:.2f} Hz "
+        f"({100 * (t.loc['rz', 'corner_freq_hz'] / 11.5 - 1):+.1f} % against 11.5 Hz); its undamped",
+        f"  mode is at {nat['rz']:.2f} Hz. The theta_z mode depends only on k, the cubic geometry and",
+        "  I_p,zz and I_b,zz, all printed in the paper: the sensitivity table shows that neither the",
+        "  payload mass-centre height nor r_db moves it "
+        f"({cp['corner_rz_hz'].min():.2f}-{cp['corner_rz_hz'].max():.2f} Hz and "
+        f"{rd['corner_rz_hz'].min():.2f}-{rd['corner_rz_hz'].max():.2f} Hz over the ranges tried).",
+        "  Only the joint-plane separation h does (for a cubic hexapod h = R/sqrt(2) = 0.354 m is not a",
+        f"  free choice): h from {hh['value'].min():.2f} to {hh['value'].max():.2f} m gives "
+        f"{hh['corner_rz_hz'].min():.2f}-{hh['corner_rz_hz'].max():.2f} Hz.",
+        "  The remaining few per cent are most likely a different corner-frequency definition or",
+        "  rounding in the paper; vipopt does not change the geometry to match it.",
+        f"- **The lowest corner** ({fmin:.2f} Hz, rocking) is set by the payload's mass-centre height,",
+        "  which the paper does not give. vipopt reads the paper literally (p_i measured from the",
+        "  mass centre, all z = 0, so S_p = 0). Raising the mass centre lowers the rocking corners:",
+    ]
+    for _, r in cp.iterrows():
+        lines.append(f"  - c_p,z = {r.value:.2f} m: corners {r.corner_min_hz:.2f}-{r.corner_max_hz:.2f} Hz")
+    lines += [
+        "",
+        "## Attenuation above 100 Hz (exact band peak, Hamiltonian level sets)",
+        "",
+        "| direction | peak |G_ii| for f >= 100 Hz | attenuation (%) | paper requirement |",
+        "|---|---|---|---|",
+    ]
+    for d in DIRECTIONS:
+        r = t.loc[d]
+        lines.append(f"| {d} | {r.peak_transmissibility_above_100hz:.4f} | {r.attenuation_above_100hz_pct:.1f} | >= 90 % |")
+    lines += [
+        "",
+        _isolation_comment(t),
+        "",
+        "## Fig. 4: theta_z against the arrays' fundamental frequency (damping 0.7 %)",
+        "",
+        "| array fundamental (Hz) | torque deviation below 2 Hz | at (Hz) | max |G_zz| below 2 Hz | peak above 100 Hz |",
+        "|---|---|---|---|---|",
+    ]
+    for _, r in m4.iterrows():
+        lines.append(f"| {r.array_fundamental_hz:g} | {r.torque_deviation_below_2hz:.3f} | {r.torque_deviation_freq_hz:.4g} | "
+                     f"{r.max_transmissibility_below_2hz:.3f} | {r.peak_transmissibility_above_100hz:.4f} |")
+    lines += [
+        "",
+        "As in the paper, the arrays' resonances show as peaks in the theta_z transmissibility, and",
+        "the lower the arrays' frequencies, the more of them fall inside the 2 Hz control band. The",
+        "isolation above 100 Hz does not depend on the arrays.",
+        "",
+        f"With the paper's own choice (1.02 Hz, 0.7 %) the theta_z deviation below 2 Hz is "
+        f"{ev.torque_deviations['rz'].deviation:.3f} at {ev.torque_deviations['rz'].freq_hz:.3f} Hz: the coupled",
+        "array mode lies inside the control band, so with vipopt's default tolerance of 0.1 the",
+        "paper design does **not** meet the 'unaffected torque' requirement. The paper calls the",
+        "influence 'small' at high array frequency without giving a tolerance; the tolerance is a",
+        "requirement input (`requirements.max_torque_deviation`).",
+        "",
+        "## Fig. 5: theta_z at 1 Hz against array damping",
+        "",
+        "| array damping ratio | torque deviation below 2 Hz | max |G_zz| below 2 Hz |",
+        "|---|---|---|",
+    ]
+    for _, r in m5.iterrows():
+        lines.append(f"| {r.array_damping_ratio:g} | {r.torque_deviation_below_2hz:.3f} | {r.max_transmissibility_below_2hz:.3f} |")
+    lines += [
+        "",
+        "More array damping lowers the resonance amplification, as the paper concludes from Fig. 5.",
+        "",
+        "## Inputs the paper does not give",
+        "",
+        "See README.md, 'Model assumptions', for each default and its argument. The sensitivity of",
+        "the corner frequencies to them is in `sensitivity_to_unstated_inputs.csv`.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _isolation_comment(t):
+    peaks = t["peak_transmissibility_above_100hz"]
+    failing = [d for d in DIRECTIONS if peaks[d] > PAPER["max_transmissibility_above_100hz"]]
+    worst = peaks.idxmax()
+    text = ("Every direction meets the paper's requirement. " if not failing else
+            f"Directions failing the paper's requirement: {', '.join(failing)}. ")
+    text += f"{worst} has the least margin ({peaks[worst]:.4f} against 0.1)."
+    return text
+
+
+register("paper_reproduction", _PAPER_OPTIONS, _run_paper, _validate_freq,
+         "the paper's frequency-domain figures and numbers (Figs. 4-5, corner frequencies)")
