@@ -36,6 +36,7 @@ __all__ = [
     "beam_root",
     "beam_shape",
     "oracle_model",
+    "rigid_motion_basis",
     "transmissibility",
     "natural_frequencies_hz",
 ]
@@ -185,6 +186,34 @@ def _elongation_rows(design, step=1e-4):
     return J
 
 
+def rigid_motion_basis(design):
+    """Infinitesimal rigid motions of the whole system in the 12 rigid coordinates, shape (12, 6).
+
+    Columns: translation of everything by a vector a, then rotation of everything by phi about
+    o_b; the payload reference point o_u = r_db + [0, 0, h] then moves by a + phi x r_u.
+    """
+    r_u = np.asarray(design.bus.base_platform_offset_m, float) + np.array(
+        [0.0, 0.0, float(design.struts.joint_plane_separation_m)])
+    T = np.zeros((RIGID_DOF, 6))
+    T[0:3, 0:3], T[0:3, 3:6] = np.eye(3), -_skew(r_u)
+    T[3:6, 3:6] = np.eye(3)
+    T[6:12, :] = np.eye(6)
+    return T
+
+
+def _rigid_complement_projector(design):
+    """Orthogonal projector onto the complement of the rigid motions.
+
+    A rigid motion of the whole system leaves every exact strut length unchanged, so the exact
+    gradient rows satisfy J T = 0. Finite differences meet this only to round-off (about 1e-12),
+    which the large rigid-body response of a free-floating system (about 1 / (w^2 m)) amplifies at
+    very low frequency. Projecting removes just that round-off. (The direct solve itself still
+    loses about eps k / (w^2 m) relative accuracy there: about 1e-14 at 0.3 Hz, 1e-9 at 0.003 Hz.)
+    """
+    T = rigid_motion_basis(design)
+    return np.eye(RIGID_DOF) - T @ np.linalg.solve(T.T @ T, T.T)
+
+
 def oracle_model(design, n_span=48, n_width=6):
     """Build the oracle model of a design.
 
@@ -233,7 +262,7 @@ def oracle_model(design, n_span=48, n_width=6):
     k = np.asarray(s.stiffness_n_per_m, float)
     c = np.asarray(s.damping_n_s_per_m, float)
     J = np.zeros((s.count, n))
-    J[:, :RIGID_DOF] = _elongation_rows(design)
+    J[:, :RIGID_DOF] = _elongation_rows(design) @ _rigid_complement_projector(design)
     K += J.T @ (k[:, None] * J)
     C += J.T @ (c[:, None] * J)
 

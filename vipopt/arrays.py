@@ -23,7 +23,7 @@ from functools import lru_cache
 import numpy as np
 from scipy.optimize import brentq
 
-__all__ = ["cantilever_beta", "cantilever_mode_shape", "array_modal_matrices", "body_frame_coupling"]
+__all__ = ["cantilever_beta", "cantilever_sigma", "cantilever_mode_shape", "array_modal_matrices", "body_frame_coupling"]
 
 
 @lru_cache(maxsize=None)
@@ -33,15 +33,27 @@ def cantilever_beta(n):
     return brentq(lambda b: math.cos(b) * math.cosh(b) + 1.0, guess - 0.6, guess + 0.6, xtol=1e-15)
 
 
-def cantilever_mode_shape(n, xi):
-    """Cantilever bending shape psi_n(xi), xi = y/L, normalised so that int_0^1 psi^2 = 1."""
+def cantilever_sigma(n):
+    """sigma_n = (sinh b - sin b) / (cosh b + cos b) of the n-th cantilever mode."""
     b = cantilever_beta(n)
-    sigma = (math.sinh(b) - math.sin(b)) / (math.cosh(b) + math.cos(b))
-    xi = np.asarray(xi, float)
-    return np.cosh(b * xi) - np.cos(b * xi) - sigma * (np.sinh(b * xi) - np.sin(b * xi))
+    return (math.sinh(b) - math.sin(b)) / (math.cosh(b) + math.cos(b))
 
 
-_GL_X, _GL_W = np.polynomial.legendre.leggauss(200)
+def cantilever_mode_shape(n, xi):
+    """Cantilever bending shape psi_n(xi), xi = y/L, normalised so that int_0^1 psi^2 = 1.
+
+    psi = cosh(b xi) - cos(b xi) - sigma (sinh(b xi) - sin(b xi)), evaluated in the form
+    ((1 - sigma) e^(b xi) + (1 + sigma) e^(-b xi)) / 2 - cos(b xi) + sigma sin(b xi) with
+    1 - sigma = (e^-b + cos b + sin b) / (cosh b + cos b), which stays accurate for high modes.
+    """
+    b = cantilever_beta(n)
+    sigma = cantilever_sigma(n)
+    one_minus = (math.exp(-b) + math.cos(b) + math.sin(b)) / (math.cosh(b) + math.cos(b))
+    x = b * np.asarray(xi, float)
+    return 0.5 * one_minus * np.exp(x) + 0.5 * (1.0 + sigma) * np.exp(-x) - np.cos(x) + sigma * np.sin(x)
+
+
+_GL_X, _GL_W = np.polynomial.legendre.leggauss(400)
 _XI = 0.5 * (_GL_X + 1.0)
 _W = 0.5 * _GL_W
 
