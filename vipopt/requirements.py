@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .analysis import corner_frequencies, isolation_peaks, modal_frequencies, torque_deviations
+from .design import AXES
+from .margins import AttitudeLoop
 from .structure import build_model
 
 __all__ = ["RequirementResult", "Evaluation", "evaluate"]
@@ -39,6 +41,7 @@ class RequirementResult:
     upper: float
     unit: str = ""
     freq_hz: float = math.nan
+    strict: bool = False
 
     @property
     def slack(self):
@@ -49,7 +52,9 @@ class RequirementResult:
 
     @property
     def passed(self):
-        """Whether lower <= value <= upper (False for NaN)."""
+        """Whether lower <= value <= upper (value < upper when strict; False for NaN)."""
+        if self.strict:
+            return bool(self.lower <= self.value < self.upper)
         return bool(self.lower <= self.value <= self.upper)
 
 
@@ -67,6 +72,12 @@ class Evaluation:
         Direction to :class:`~vipopt.analysis.IsolationPeak`.
     torque_deviations : dict
         rx, ry, rz to :class:`~vipopt.analysis.TorqueDeviation`.
+    margins : dict
+        x, y, z to :class:`~vipopt.margins.AxisMargins` (loop-at-a-time).
+    closed_loop_stable : bool
+        All three axes closed.
+    loop_model : str
+        ``"coupled"`` or ``"cascade"``.
     requirements : list of RequirementResult
     extras : dict
         Analyses added by other modules (margins).
@@ -77,6 +88,9 @@ class Evaluation:
     corner_frequencies: dict
     isolation_peaks: dict
     torque_deviations: dict
+    margins: dict
+    closed_loop_stable: bool
+    loop_model: str
     requirements: list
     extras: dict = field(default_factory=dict)
 
@@ -98,6 +112,9 @@ class Evaluation:
             "corner_frequency_hz": {k: num(v.freq_hz) for k, v in self.corner_frequencies.items()},
             "peak_transmissibility_above_100hz": {k: num(v.transmissibility) for k, v in self.isolation_peaks.items()},
             "torque_deviation_below_2hz": {k: num(v.deviation) for k, v in self.torque_deviations.items()},
+            "margins": {k: v.to_json_dict() for k, v in self.margins.items()},
+            "closed_loop_stable": bool(self.closed_loop_stable),
+            "loop_model": self.loop_model,
             "requirements": [
                 {"name": r.name, "value": num(r.value), "lower": num(r.lower), "upper": num(r.upper),
                  "slack": num(r.slack), "passed": r.passed, "unit": r.unit}
@@ -110,7 +127,7 @@ class Evaluation:
         return out
 
 
-def evaluate(design, model=None):
+def evaluate(design, model=None, loop_model=None):
     """Evaluate the frequency-domain analyses and the requirement set of a design.
 
     Parameters
@@ -118,6 +135,8 @@ def evaluate(design, model=None):
     design : Design
     model : StructuralModel, optional
         Pre-built model of ``design``.
+    loop_model : {"coupled", "cascade"}, optional
+        Attitude-loop plant; defaults to ``design.controller.loop_model``.
 
     Returns
     -------
@@ -137,4 +156,14 @@ def evaluate(design, model=None):
     for name, dev in torque.items():
         results.append(RequirementResult(f"torque_deviation_{name}", dev.deviation, 0.0,
                                          req.max_torque_deviation, "", dev.freq_hz))
-    return Evaluation(freq_hz, zeta, corners, iso_all, torque, results)
+    loop = AttitudeLoop(design, model, loop_model)
+    margins = loop.all_margins()
+    abscissa = loop.spectral_abscissa()
+    for axis in AXES:
+        mg = margins[axis]
+        results.append(RequirementResult(f"gain_margin_{axis}", mg.gain_margin_db, req.min_gain_margin_db,
+                                         math.inf, "dB", mg.phase_crossover_hz))
+    results.append(RequirementResult("closed_loop_spectral_abscissa", abscissa, -math.inf, 0.0, "1/s",
+                                     strict=True))
+    return Evaluation(freq_hz, zeta, corners, iso_all, torque, margins, abscissa < 0, loop.loop_model,
+                      results)

@@ -1,0 +1,369 @@
+"""Attitude loop through the platform: PID per axis, exact margins and closed-loop stability.
+
+The torque T_c commanded to the CMGs acts on the payload (rows theta_p of Eq. 11); the sensor
+reads the bus attitude theta_b and its rate. Each axis has a PID,
+
+    T_c,i = -(K_p,i theta_i + K_i,i int theta_i dt + K_d,i theta_i'),
+
+with the derivative acting on the measured rate (no filter). Two plants are offered
+(``controller.loop_model``):
+
+``"coupled"``
+    theta_b from the full coupled model (Eqs. 7-8): the consistent plant.
+``"cascade"``
+    theta_b = (I_b s^2)^-1 G_rot(s) T_c, the rigid bus driven by the torque that the VIP
+    transmits (Eq. 14). It counts the arrays only through G_rot; model-notes.md reports that it
+    reproduces the paper's Table 1 and Fig. 6, so it is the reading used to compare with them.
+
+Margins are loop-at-a-time: the loop is broken at one axis's actuator with the other two axes
+closed, L_i = k_i [(E + P K_-i)^-1 P]_ii. The gain margin is the factor by which the loop gain can
+be raised before a phase crossover (a crossing of the negative real axis with |L_i| < 1) reaches
+-1, in dB, +inf when there is none; crossings with |L_i| > 1 (such as the PID's integral-action
+crossing at w = sqrt(K_i/K_d)) limit a gain reduction and are reported separately. The phase
+margin is 180 deg + angle L_i at the gain crossover that gives the smallest |PM|, wrapped to
+[-180, 180). The bandwidth is the lowest frequency where |L_i / (1 + L_i)| falls to 1/sqrt(2).
+
+Crossings are exact: every crossing of |L| = 1 is an imaginary-axis eigenvalue of the
+Hamiltonian of L at level 1, every crossing of the real axis an imaginary-axis zero of
+L(s) - L(-s); those candidates join a logarithmic grid that is refined around every lightly
+damped pole, and each bracketed sign change is refined with Brent's method to machine precision
+on the exact state-space frequency response. Closed-loop stability is decided by the eigenvalues
+of the closed-loop state matrix with all three axes closed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+from scipy.optimize import brentq
+
+from .design import AXES
+from .statespace import FlexibleSystem
+from .structure import build_model
+
+__all__ = ["AttitudeLoop", "AxisMargins", "loop_margins", "pid_response"]
+
+TWO_PI = 2.0 * np.pi
+
+
+def pid_response(omega_rad_s, kp, ki, kd):
+    """k(jw) = K_p + K_i / (jw) + K_d jw."""
+    s = 1j * np.asarray(omega_rad_s, float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return kp + ki / s + kd * s
+
+
+@dataclass(frozen=True)
+class AxisMargins:
+    """Stability margins of one loop.
+
+    Attributes
+    ----------
+    gain_margin_db : float
+        Allowed gain increase (dB); inf when no phase crossover has |L| < 1.
+    phase_margin_deg : float
+        In [-180, 180); inf when |L| never crosses 1.
+    gain_crossover_hz, phase_crossover_hz : float
+        Frequencies that set the phase and gain margins (Hz); NaN when absent.
+    bandwidth_hz : float
+        -3 dB point of the complementary sensitivity (Hz).
+    gain_reduction_margin_db : float
+        Allowed gain decrease (dB, positive), from phase crossovers with |L| > 1; inf if none.
+    phase_crossovers_hz, gain_crossovers_hz : tuple of float
+        Every crossing found (Hz).
+    """
+
+    gain_margin_db: float
+    phase_margin_deg: float
+    gain_crossover_hz: float
+    phase_crossover_hz: float
+    bandwidth_hz: float
+    gain_reduction_margin_db: float
+    phase_crossovers_hz: tuple
+    gain_crossovers_hz: tuple
+
+    def to_json_dict(self):
+        """The five documented keys; an infinite margin becomes None."""
+        def num(v):
+            return None if not math.isfinite(v) else float(v)
+        return {"gain_margin_db": num(self.gain_margin_db), "phase_margin_deg": num(self.phase_margin_deg),
+                "gain_crossover_hz": num(self.gain_crossover_hz), "phase_crossover_hz": num(self.phase_crossover_hz),
+                "bandwidth_hz": num(self.bandwidth_hz)}
+
+
+# ----------------------------------------------------------------------------------------------
+# Generic SISO loop analysis
+# ----------------------------------------------------------------------------------------------
+
+def _imag_axis_eigs(ev, lo, hi):
+    tol = 1e-7 * np.maximum(np.abs(ev), 1.0)
+    w = np.abs(ev[np.abs(ev.real) <= tol].imag)
+    return w[(w > lo) & (w < hi)]
+
+
+def _realisation_candidates(A, B, C, lo, hi):
+    """Frequencies where |L| = 1 or Im L = 0, from eigenvalue problems (rad/s)."""
+    poles = np.linalg.eigvals(A)
+    mags = np.abs(poles[np.abs(poles) > 1e-12])
+    w0 = float(np.exp(np.mean(np.log(mags)))) if len(mags) else 1.0
+    As, Bs = A / w0, B / w0
+    try:
+        _, (scale, _p) = scipy.linalg.matrix_balance(As, permute=False, separate=True)
+    except (ValueError, np.linalg.LinAlgError):
+        scale = np.ones(A.shape[0])
+    As = As / scale[:, None] * scale[None, :]
+    Bs = Bs / scale[:, None]
+    Cs = C * scale[None, :]
+    nb, nc = np.linalg.norm(Bs), np.linalg.norm(Cs)
+    if nb > 0 and nc > 0:
+        Bs, Cs = Bs * math.sqrt(nc / nb), Cs / math.sqrt(nc / nb)
+    n = A.shape[0]
+    out = []
+    # |L(jw)| = 1: Hamiltonian at level 1 (D = 0)
+    H = np.block([[As, Bs @ Bs.T], [-Cs.T @ Cs, -As.T]])
+    out.append(_imag_axis_eigs(np.linalg.eigvals(H), lo / w0, hi / w0))
+    # Im L(jw) = 0: zeros of L(s) - L(-s) = C (sI - A)^-1 B + C (sI + A)^-1 B
+    Ad = scipy.linalg.block_diag(As, -As)
+    Bd = np.vstack([Bs, Bs])
+    Cd = np.hstack([Cs, Cs])
+    S = np.block([[Ad, Bd], [Cd, np.zeros((1, 1))]])
+    T = scipy.linalg.block_diag(np.eye(2 * n), np.zeros((1, 1)))
+    z = scipy.linalg.eigvals(S, T)
+    z = z[np.isfinite(z)]
+    out.append(_imag_axis_eigs(z, lo / w0, hi / w0))
+    return np.concatenate(out) * w0, poles
+
+
+def _pole_grid(poles, lo, hi, points):
+    w = [np.geomspace(lo, hi, points)]
+    for p in poles:
+        if p.imag <= 0 or abs(p) == 0:
+            continue
+        zeta = min(max(-p.real / abs(p), 1e-9), 0.5)
+        w.append(abs(p.imag) * (1.0 + zeta * np.linspace(-8.0, 8.0, 33)))
+    w = np.concatenate(w)
+    return w[(w >= lo) & (w <= hi)]
+
+
+def _refine_roots(fun, w, values):
+    """Brent-refine every sign change of values on the grid w."""
+    roots = []
+    sign = np.sign(values)
+    for k in np.nonzero(sign[:-1] * sign[1:] < 0)[0]:
+        roots.append(brentq(fun, w[k], w[k + 1], xtol=1e-15 * w[k], rtol=4 * np.finfo(float).eps, maxiter=200))
+    roots += list(w[values == 0])
+    return np.array(sorted(roots))
+
+
+def loop_margins(loop, realisation=None, omega_min_rad_s=1e-5, omega_max_rad_s=None, points=2000):
+    """Exact margins of a SISO loop L(jw).
+
+    Parameters
+    ----------
+    loop : callable
+        Maps angular frequencies (rad/s, array) to L(jw), evaluated exactly.
+    realisation : tuple (A, B, C), optional
+        State-space realisation of L (D = 0); supplies lightly damped poles for the grid and the
+        eigenvalue candidates of every crossing.
+    omega_min_rad_s, omega_max_rad_s : float
+        Search range (rad/s); the upper end defaults to 100 times the largest pole.
+    points : int
+        Points of the base logarithmic grid.
+
+    Returns
+    -------
+    AxisMargins
+    """
+    poles = np.zeros(0)
+    cands = np.zeros(0)
+    if realisation is not None:
+        A, B, C = realisation
+        if omega_max_rad_s is None:
+            omega_max_rad_s = 100.0 * max(np.abs(np.linalg.eigvals(A)).max(), 10.0)
+        cands, poles = _realisation_candidates(A, B, C, omega_min_rad_s, omega_max_rad_s)
+    elif omega_max_rad_s is None:
+        omega_max_rad_s = 1e4
+    lo, hi = omega_min_rad_s, omega_max_rad_s
+    w = _pole_grid(poles, lo, hi, points)
+    # bracket every eigenvalue candidate closely so that pairs of crossings are separated
+    extra = [c * (1.0 + d) for c in cands for d in (-1e-6, -1e-9, 1e-9, 1e-6)]
+    w = np.unique(np.concatenate([w, np.array(extra, float)]))
+    w = w[(w >= lo) & (w <= hi)]
+    L = loop(w)
+
+    def log_mag(x):
+        return float(np.log(np.abs(loop(np.array([x]))[0])))
+
+    def imag(x):
+        return float(loop(np.array([x]))[0].imag)
+
+    wgc = _refine_roots(log_mag, w, np.log(np.abs(L)))
+    wpc_all = _refine_roots(imag, w, L.imag)
+    Lpc = loop(wpc_all) if len(wpc_all) else np.zeros(0, complex)
+    neg = Lpc.real < 0
+    wpc, Lpc = wpc_all[neg], Lpc[neg]
+
+    gm, wgm, grm = math.inf, math.nan, math.inf
+    mags = np.abs(Lpc)
+    if np.any(mags < 1):
+        k = int(np.argmax(np.where(mags < 1, mags, -1)))
+        gm, wgm = -20 * math.log10(mags[k]), float(wpc[k])
+    if np.any(mags > 1):
+        grm = float(20 * np.log10(mags[mags > 1].min()))
+    pm, wpm = math.inf, math.nan
+    if len(wgc):
+        ph = np.remainder(np.angle(loop(wgc), deg=True), 360.0) - 180.0
+        k = int(np.argmin(np.abs(ph)))
+        pm, wpm = float(ph[k]), float(wgc[k])
+    T = np.abs(L / (1 + L))
+    below = np.nonzero(T < 1 / math.sqrt(2))[0]
+    bw = math.nan
+    if len(below) and below[0] > 0:
+        k = below[0]
+
+        def t_fun(x):
+            l_ = loop(np.array([x]))[0]
+            return float(abs(l_ / (1 + l_)) - 1 / math.sqrt(2))
+
+        bw = brentq(t_fun, w[k - 1], w[k], xtol=1e-15 * w[k], rtol=4 * np.finfo(float).eps) / TWO_PI
+    return AxisMargins(gm, pm, wpm / TWO_PI, wgm / TWO_PI, bw, grm,
+                       tuple(wpc / TWO_PI), tuple(wgc / TWO_PI))
+
+
+# ----------------------------------------------------------------------------------------------
+# The attitude loop of a design
+# ----------------------------------------------------------------------------------------------
+
+class AttitudeLoop:
+    """PID attitude loop of a design, coupled or cascade (see the module docstring).
+
+    Parameters
+    ----------
+    design : Design
+    model : StructuralModel, optional
+    loop_model : {"coupled", "cascade"}, optional
+        Defaults to ``design.controller.loop_model``.
+    """
+
+    def __init__(self, design, model=None, loop_model=None):
+        self.design = design
+        self.model = build_model(design) if model is None else model
+        self.loop_model = design.controller.loop_model if loop_model is None else loop_model
+        if self.loop_model not in ("coupled", "cascade"):
+            raise ValueError(f"loop_model: expected 'coupled' or 'cascade', found {self.loop_model!r}")
+        ctrl = design.controller
+        self.kp = np.asarray(ctrl.proportional_gain_n_m_per_rad, float)
+        self.ki = np.asarray(ctrl.integral_gain_n_m_per_rad_s, float)
+        self.kd = np.asarray(ctrl.derivative_gain_n_m_s_per_rad, float)
+        self._fs = FlexibleSystem(self.model)
+        self._build_plant_realisation()
+
+    # --- plant -----------------------------------------------------------------------------
+
+    def _build_plant_realisation(self):
+        m = self.model
+        if self.loop_model == "coupled":
+            # remove the three translational rigid modes: torque cannot move them, theta_b
+            # cannot see them, and they make A defective
+            Phi_t = m.rigid_modes[:, 0:3]
+            W = scipy.linalg.null_space((m.M @ Phi_t).T)
+            Mw, Cw, Kw = W.T @ m.M @ W, W.T @ m.C @ W, W.T @ m.K @ W
+            nw = W.shape[1]
+            Mwi = np.linalg.inv(Mw)
+            A = np.block([[np.zeros((nw, nw)), np.eye(nw)], [-Mwi @ Kw, -Mwi @ Cw]])
+            B = np.vstack([np.zeros((nw, 3)), Mwi @ W.T @ m.U[:, 3:6]])
+            Sth = W[9:12]
+            C_theta = np.hstack([Sth, np.zeros((3, nw))])
+            C_rate = np.hstack([np.zeros((3, nw)), Sth])
+            # exact frequency response: rigid rotation analytically plus the flexible subspace
+            Phi = m.rigid_modes
+            self._rigid_gain = Phi[9:12] @ np.linalg.solve(Phi.T @ m.M @ Phi, Phi.T @ m.U[:, 3:6])
+            self._flex_out = m.flexible_basis[9:12]
+        else:
+            Af, Bf, Cf, _ = m.flexible_state_space()
+            nf = Af.shape[0]
+            Ib_inv = np.linalg.inv(m.M[9:12, 9:12])
+            A = np.zeros((nf + 6, nf + 6))
+            A[:nf, :nf] = Af
+            A[nf:nf + 3, nf + 3:] = np.eye(3)
+            A[nf + 3:, :nf] = Ib_inv @ Cf[3:6]
+            B = np.vstack([Bf[:, 3:6], np.zeros((6, 3))])
+            C_theta = np.hstack([np.zeros((3, nf)), np.eye(3), np.zeros((3, 3))])
+            C_rate = np.hstack([np.zeros((3, nf + 3)), np.eye(3)])
+            self._Ib_inv = Ib_inv
+        self.A_plant, self.B_plant, self.C_theta, self.C_rate = A, B, C_theta, C_rate
+
+    def plant_response(self, omega_rad_s):
+        """P(jw) from commanded torque to bus attitude, shape (len(w), 3, 3) (rad/(N m))."""
+        w = np.atleast_1d(np.asarray(omega_rad_s, float))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            if self.loop_model == "coupled":
+                fs = self._fs
+                jw = 1j * w[:, None, None]
+                Z = -(w[:, None, None] ** 2) * fs.Mf + jw * fs.Cf + fs.Kf
+                eta = np.linalg.solve(Z, np.broadcast_to(fs.Uf[:, 3:6], (len(w),) + fs.Uf[:, 3:6].shape))
+                return -self._rigid_gain / (w[:, None, None] ** 2) + self._flex_out @ eta
+            G = self._fs.response(w, inputs=slice(3, 6), outputs=slice(3, 6))
+            return -(self._Ib_inv @ G) / (w[:, None, None] ** 2)
+
+    # --- loops -----------------------------------------------------------------------------
+
+    def loop_response(self, omega_rad_s, axis):
+        """L_i(jw), loop broken at axis i's actuator, the other axes closed."""
+        i = AXES.index(axis) if isinstance(axis, str) else int(axis)
+        w = np.atleast_1d(np.asarray(omega_rad_s, float))
+        P = self.plant_response(w)
+        k = np.stack([pid_response(w, self.kp[j], self.ki[j], self.kd[j]) for j in range(3)], axis=1)
+        k_other = k.copy()
+        k_other[:, i] = 0.0
+        closed = np.linalg.solve(np.eye(3) + P * k_other[:, None, :], P)
+        return k[:, i] * closed[:, i, i]
+
+    def _gain_matrices(self, active):
+        e = np.asarray(active, float)
+        return (np.diag(self.kp * e), np.diag(self.ki * e), np.diag(self.kd * e))
+
+    def closed_loop_matrix(self, active=(1, 1, 1)):
+        """State matrix with the axes flagged in ``active`` closed; state [plant, int theta]."""
+        Kp, Ki, Kd = self._gain_matrices(active)
+        A, B = self.A_plant, self.B_plant
+        n = A.shape[0]
+        top = np.hstack([A - B @ (Kp @ self.C_theta + Kd @ self.C_rate), -B @ Ki])
+        bottom = np.hstack([self.C_theta, np.zeros((3, 3))])
+        return np.vstack([top, bottom])
+
+    def loop_realisation(self, axis):
+        """(A, B, C) of L_i with the other axes closed (D = 0)."""
+        i = AXES.index(axis) if isinstance(axis, str) else int(axis)
+        active = np.ones(3)
+        active[i] = 0.0
+        A = self.closed_loop_matrix(active)
+        n = self.A_plant.shape[0]
+        B = np.concatenate([self.B_plant[:, i], np.zeros(3)])[:, None]
+        C = np.zeros((1, n + 3))
+        C[0, :n] = self.kp[i] * self.C_theta[i] + self.kd[i] * self.C_rate[i]
+        C[0, n + i] = self.ki[i]
+        return A, B, C
+
+    def closed_loop_eigenvalues(self):
+        """Eigenvalues of the closed loop with all three axes closed (1/s)."""
+        return np.linalg.eigvals(self.closed_loop_matrix())
+
+    def spectral_abscissa(self):
+        """Largest real part of the closed-loop eigenvalues (1/s); stable when negative."""
+        return float(self.closed_loop_eigenvalues().real.max())
+
+    def is_stable(self):
+        """Closed-loop asymptotic stability with all three axes closed."""
+        return self.spectral_abscissa() < 0.0
+
+    def margins(self, axis, points=2000):
+        """Exact loop-at-a-time margins of one axis."""
+        return loop_margins(lambda w: self.loop_response(w, axis), self.loop_realisation(axis), points=points)
+
+    def all_margins(self, points=2000):
+        """Margins of x, y and z."""
+        return {a: self.margins(a, points) for a in AXES}
