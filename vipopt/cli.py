@@ -65,7 +65,7 @@ def _cmd_evaluate(args):
 
     ev = evaluate(load_design(args.design))
     if args.json:
-        print(json.dumps(_jsonable(ev.to_json_dict()), indent=2))
+        print(json.dumps(_jsonable(ev.to_json_dict()), indent=2, allow_nan=False))
         return 0
     print("coupled modes:")
     for f, z in zip(ev.natural_frequencies_hz, ev.damping_ratios):
@@ -73,6 +73,11 @@ def _cmd_evaluate(args):
     print("\ndirection  corner (Hz)  peak |G| f>=100 Hz")
     for d in DIRECTIONS:
         print(f"  {d:<8} {ev.corner_frequencies[d].freq_hz:10.3f}  {ev.isolation_peaks[d].transmissibility:12.5f}")
+    print(f"\nattitude loop ({ev.loop_model}, loop-at-a-time)  closed-loop stable: {ev.closed_loop_stable}")
+    print("  axis   GM (dB)  PM (deg)  f_gc (Hz)  f_pc (Hz)  bandwidth (Hz)")
+    for axis, m in ev.margins.items():
+        print(f"  {axis:<5} {_fmt(m.gain_margin_db):>8} {_fmt(m.phase_margin_deg):>9} {_fmt(m.gain_crossover_hz):>10} "
+              f"{_fmt(m.phase_crossover_hz):>10} {_fmt(m.bandwidth_hz):>15}")
     print("\n" + _table(ev))
     return 0
 

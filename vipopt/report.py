@@ -65,7 +65,7 @@ def _jsonable(value):
 
 def write_json(data, path):
     """Write JSON; infinities and NaN become null."""
-    Path(path).write_text(json.dumps(_jsonable(data), indent=2) + "\n")
+    Path(path).write_text(json.dumps(_jsonable(data), indent=2, allow_nan=False) + "\n")
 
 
 def git_commit():

@@ -393,3 +393,6 @@ def _isolation_comment(t):
 
 register("paper_reproduction", _PAPER_OPTIONS, _run_paper, _validate_freq,
          "the paper's frequency-domain figures and numbers (Figs. 4-5, corner frequencies)")
+
+
+from . import attitude_study  # noqa: E402,F401  (registers the attitude_loop kind)

@@ -1,0 +1,522 @@
+"""Study kind ``attitude_loop``: Table 1, Fig. 6, the array-damping thresholds and the map.
+
+Runs every analysis for both attitude-loop plants (``coupled`` and ``cascade``, see
+:mod:`vipopt.margins`) side by side, because the seed paper's damping threshold appears in one
+and not in the other.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import warnings
+
+import numpy as np
+import pandas as pd
+
+from .analysis import torque_deviations
+from .boundary import lower_threshold
+from .design import AXES
+from .margins import AttitudeLoop
+from .plots import new_figure
+from .report import write_csv
+from .study import OptionSpec, require_increasing
+from .structure import build_model
+
+__all__ = ["PAPER_TABLE1"]
+
+#: Table 1 of the seed paper: gain margin (dB), phase margin (deg), bandwidth (Hz).
+PAPER_TABLE1 = {
+    "x": (16.3, 72.6, 0.480),
+    "y": (14.5, 74.0, 0.540),
+    "z": (23.7, 73.6, 0.525),
+}
+LOOP_MODELS = ("cascade", "coupled")
+
+_OPTIONS = (
+    OptionSpec("fig6_damping_min", "number", 1e-4, "unit_interval"),
+    OptionSpec("fig6_damping_max", "number", 0.02, "unit_interval"),
+    OptionSpec("fig6_points", "int", 41, "positive"),
+    OptionSpec("threshold_fundamentals_hz", "numbers", [1.02, 0.005, 0.05, 0.5, 1.0], "positive"),
+    OptionSpec("damping_search_min", "number", 1e-5, "unit_interval"),
+    OptionSpec("damping_search_max", "number", 0.5, "unit_interval"),
+    OptionSpec("map_fundamental_min_hz", "number", 0.005, "positive"),
+    OptionSpec("map_fundamental_max_hz", "number", 5.0, "positive"),
+    OptionSpec("map_damping_min", "number", 1e-4, "unit_interval"),
+    OptionSpec("map_damping_max", "number", 0.1, "unit_interval"),
+    OptionSpec("map_points", "int", 14, "positive"),
+    OptionSpec("boundary_fundamentals", "int", 17, "positive"),
+)
+
+
+def _validate(o, source, section):
+    require_increasing(o, "fig6_damping_min", "fig6_damping_max", source, section)
+    require_increasing(o, "damping_search_min", "damping_search_max", source, section)
+    require_increasing(o, "map_fundamental_min_hz", "map_fundamental_max_hz", source, section)
+    require_increasing(o, "map_damping_min", "map_damping_max", source, section)
+    for key in ("fig6_damping_min", "damping_search_min", "map_damping_min"):
+        if o[key] <= 0:
+            from .errors import DesignError
+
+            raise DesignError(f"expected a positive damping ratio (log scale), found {o[key]!r}", source,
+                              f"[{section}] {key}")
+
+
+def _progress(iterable, quiet, desc, total=None):
+    from tqdm import tqdm
+
+    return tqdm(iterable, desc=desc, total=total, disable=quiet, leave=False)
+
+
+class _Predicates:
+    """Requirement predicates of one design family (fundamental fixed, damping varied)."""
+
+    def __init__(self, design, fundamental_hz, loop_model):
+        self.design, self.f0, self.loop_model = design, fundamental_hz, loop_model
+        self.gm_min = design.requirements.min_gain_margin_db
+        self.tq_max = design.requirements.max_torque_deviation
+        self.band = design.requirements.torque_band_max_hz
+
+    def _design(self, zeta):
+        return self.design.with_arrays(fundamental_hz=self.f0, damping_ratio=zeta)
+
+    def stable(self, zeta):
+        return AttitudeLoop(self._design(zeta), loop_model=self.loop_model).is_stable()
+
+    def gain_margin_ok(self, zeta):
+        loop = AttitudeLoop(self._design(zeta), loop_model=self.loop_model)
+        return loop.is_stable() and min(m.gain_margin_db for m in loop.all_margins(points=600).values()) >= self.gm_min
+
+    def torque_ok(self, zeta):
+        dev = torque_deviations(build_model(self._design(zeta)), self.band)
+        return max(v.deviation for v in dev.values()) <= self.tq_max
+
+
+def _thresholds(design, fundamentals, o, quiet):
+    rows = []
+    items = [(f0, lm) for f0 in fundamentals for lm in LOOP_MODELS]
+    for f0, lm in _progress(items, quiet, "damping thresholds"):
+        p = _Predicates(design, f0, lm)
+        lo, hi = o["damping_search_min"], o["damping_search_max"]
+        st = lower_threshold(p.stable, lo, hi)
+        gm = lower_threshold(p.gain_margin_ok, lo, hi)
+        tq = lower_threshold(p.torque_ok, lo, hi)
+        rows.append({"array_fundamental_hz": f0, "loop_model": lm,
+                     "min_damping_for_stability": st.value, "stability_status": st.status,
+                     "min_damping_for_gain_margin": gm.value, "gain_margin_status": gm.status,
+                     "min_damping_for_torque_band": tq.value, "torque_band_status": tq.status,
+                     "min_gain_margin_db": design.requirements.min_gain_margin_db,
+                     "max_torque_deviation": design.requirements.max_torque_deviation})
+    return pd.DataFrame(rows)
+
+
+def _table1(design):
+    rows = []
+    for lm in LOOP_MODELS:
+        loop = AttitudeLoop(design, loop_model=lm)
+        stable = loop.is_stable()
+        for axis, m in loop.all_margins().items():
+            gm_p, pm_p, bw_p = PAPER_TABLE1[axis]
+            rows.append({"loop_model": lm, "axis": axis, "gain_margin_db": m.gain_margin_db,
+                         "paper_gain_margin_db": gm_p, "phase_margin_deg": m.phase_margin_deg,
+                         "paper_phase_margin_deg": pm_p, "bandwidth_hz": m.bandwidth_hz, "paper_bandwidth_hz": bw_p,
+                         "gain_crossover_hz": m.gain_crossover_hz, "phase_crossover_hz": m.phase_crossover_hz,
+                         "gain_reduction_margin_db": m.gain_reduction_margin_db, "closed_loop_stable": stable})
+    return pd.DataFrame(rows)
+
+
+def _python_control_comparison(design):
+    """python-control's margins on the same loops, by ss -> tf and by FRD on a plain grid."""
+    import control
+
+    rows = []
+    w = np.geomspace(1e-4, 1e4, 1000)
+    for lm in LOOP_MODELS:
+        loop = AttitudeLoop(design, loop_model=lm)
+        for axis in AXES:
+            ours = loop.margins(axis)
+            A, B, C = loop.loop_realisation(axis)
+            entry = {"loop_model": lm, "axis": axis, "ours_gain_margin_db": ours.gain_margin_db,
+                     "ours_phase_margin_deg": ours.phase_margin_deg,
+                     "ours_phase_crossover_hz": ours.phase_crossover_hz,
+                     "ours_gain_crossover_hz": ours.gain_crossover_hz}
+            for label, make in (("tf", lambda: control.ss(A, B, C, 0)),
+                                ("frd", lambda: control.frd(loop.loop_response(w, axis), w))):
+                try:
+                    with warnings.catch_warnings():
+                        warnings.simplefilter("ignore")
+                        gm, pm, _, wpc, wgc, _ = control.stability_margins(make())
+                    entry[f"{label}_gain_margin_db"] = 20 * math.log10(gm) if gm > 0 else -math.inf
+                    entry[f"{label}_phase_margin_deg"] = pm
+                    entry[f"{label}_phase_crossover_hz"] = wpc / (2 * math.pi)
+                    entry[f"{label}_gain_crossover_hz"] = wgc / (2 * math.pi)
+                except Exception as exc:  # report, do not crash: this is a comparison
+                    entry[f"{label}_error"] = f"{type(exc).__name__}: {exc}"
+            rows.append(entry)
+    return pd.DataFrame(rows)
+
+
+def _fig6(design, o, quiet):
+    zetas = np.geomspace(o["fig6_damping_min"], o["fig6_damping_max"], o["fig6_points"])
+    rows = []
+    items = [(lm, z) for lm in LOOP_MODELS for z in zetas]
+    for lm, z in _progress(items, quiet, "Fig. 6 scan"):
+        loop = AttitudeLoop(design.with_arrays(damping_ratio=z), loop_model=lm)
+        stable = loop.is_stable()
+        for axis, m in loop.all_margins(points=600).items():
+            rows.append({"loop_model": lm, "array_damping_ratio": z, "axis": axis,
+                         "gain_margin_db": m.gain_margin_db, "phase_crossover_hz": m.phase_crossover_hz,
+                         "closed_loop_stable": stable})
+    return pd.DataFrame(rows)
+
+
+def _map(design, o, quiet):
+    f0s = np.geomspace(o["map_fundamental_min_hz"], o["map_fundamental_max_hz"], o["map_points"])
+    zetas = np.geomspace(o["map_damping_min"], o["map_damping_max"], o["map_points"])
+    rows = []
+    items = [(f0, z) for f0 in f0s for z in zetas]
+    gm_min = design.requirements.min_gain_margin_db
+    for f0, z in _progress(items, quiet, "feasibility map"):
+        d = design.with_arrays(fundamental_hz=f0, damping_ratio=z)
+        model = build_model(d)
+        tq = max(v.deviation for v in torque_deviations(model, design.requirements.torque_band_max_hz).values())
+        for lm in LOOP_MODELS:
+            loop = AttitudeLoop(d, model, loop_model=lm)
+            stable = loop.is_stable()
+            gm = min(m.gain_margin_db for m in loop.all_margins(points=600).values())
+            rows.append({"array_fundamental_hz": f0, "array_damping_ratio": z, "loop_model": lm,
+                         "closed_loop_stable": stable, "min_gain_margin_db": gm,
+                         "gain_margin_ok": bool(stable and gm >= gm_min), "torque_deviation": tq,
+                         "torque_ok": bool(tq <= design.requirements.max_torque_deviation)})
+    return pd.DataFrame(rows)
+
+
+def _plant_phase(design):
+    """Phase of the z-axis plant near the arrays' first coupled mode, both readings."""
+    f = np.linspace(0.8, 1.6, 1601)
+    w = 2 * np.pi * f
+    out = {"freq_hz": f}
+    for lm in LOOP_MODELS:
+        P = AttitudeLoop(design, loop_model=lm).plant_response(w)[:, 2, 2]
+        phase = np.degrees(np.unwrap(np.angle(P)))
+        out[f"plant_phase_deg_{lm}"] = phase - 360.0 * np.round((phase[0] + 180.0) / 360.0)
+        out[f"plant_magnitude_db_{lm}"] = 20 * np.log10(np.abs(P))
+    return pd.DataFrame(out)
+
+
+def _participation_sensitivity(design, o):
+    """Cascade threshold against the arrays' modal participation and r_db."""
+    rows = []
+    lo, hi = o["damping_search_min"], o["damping_search_max"]
+    for factor in (0.5, 1.0, 1.5):
+        arrays = tuple(dataclasses.replace(a, mass_kg=a.mass_kg * factor) for a in design.arrays)
+        d = design.replace(arrays=arrays)
+        p = _Predicates(d, 1.02, "cascade")
+        rows.append({"input": "array modal participation factor (mass scale)", "value": factor,
+                     "cascade_min_damping_for_stability": lower_threshold(p.stable, lo, hi).value,
+                     "coupled_min_damping_for_stability": lower_threshold(_Predicates(d, 1.02, "coupled").stable, lo, hi).value})
+    for rz in (0.0, 0.75, 1.5):
+        d = design.replace(bus=dataclasses.replace(design.bus, base_platform_offset_m=np.array([0.0, 0.0, rz])))
+        rows.append({"input": "bus.base_platform_offset_m[z] (m)", "value": rz,
+                     "cascade_min_damping_for_stability": lower_threshold(_Predicates(d, 1.02, "cascade").stable, lo, hi).value,
+                     "coupled_min_damping_for_stability": lower_threshold(_Predicates(d, 1.02, "coupled").stable, lo, hi).value})
+    return pd.DataFrame(rows)
+
+
+def _xy_sensitivity(design):
+    rows = []
+    for rz in (0.0, 0.375, 0.75):
+        for cz in (-0.1, 0.0, 0.1):
+            d = design.replace(bus=dataclasses.replace(design.bus, base_platform_offset_m=np.array([0.0, 0.0, rz])),
+                               payload=dataclasses.replace(design.payload, mass_centre_offset_m=np.array([0.0, 0.0, cz])))
+            m = AttitudeLoop(d, loop_model="cascade").all_margins()
+            rows.append({"r_db_z_m": rz, "payload_mass_centre_z_m": cz,
+                         **{f"gain_margin_db_{a}": m[a].gain_margin_db for a in AXES},
+                         **{f"bandwidth_hz_{a}": m[a].bandwidth_hz for a in AXES}})
+    return pd.DataFrame(rows)
+
+
+def _plot_fig6(fig6, design, path):
+    fig, axes = new_figure(1, 2, figsize=(12, 4.4), sharey=True)
+    for ax, lm in zip(axes, LOOP_MODELS):
+        sub = fig6[fig6.loop_model == lm]
+        for axis, style in zip(AXES, ("C0", "C1", "C2")):
+            s = sub[sub.axis == axis]
+            gm_stable = s.gain_margin_db.where(s.closed_loop_stable)
+            ax.semilogx(100 * s.array_damping_ratio, gm_stable, color=style, marker=".", label=f"{axis} axis")
+            ax.semilogx(100 * s.array_damping_ratio, s.gain_margin_db, color=style, lw=0.8, alpha=0.35, ls=":")
+        unstable = sub[(sub.axis == "z") & ~sub.closed_loop_stable]
+        if len(unstable):
+            ax.axvspan(100 * sub.array_damping_ratio.min(), 100 * unstable.array_damping_ratio.max(), color="r",
+                       alpha=0.12, label="closed loop unstable (margins dotted)")
+        ax.axhline(design.requirements.min_gain_margin_db, color="k", ls="--", lw=1, label="required gain margin")
+        ax.set_xlabel("array damping ratio (%)")
+        ax.set_title(f"{lm} loop")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].set_ylabel("gain margin (dB)")
+    axes[0].legend(fontsize=8)
+    fig.suptitle("Fig. 6: gain margin against array damping (arrays at 1.02 Hz)")
+    fig.savefig(path, dpi=130)
+
+
+def _plot_map(fmap, thresholds_curve, path):
+    fig, axes = new_figure(1, 2, figsize=(12, 4.8), sharey=True)
+    for ax, lm in zip(axes, LOOP_MODELS):
+        sub = fmap[fmap.loop_model == lm]
+        ok = sub.gain_margin_ok & sub.torque_ok
+        ax.scatter(sub.array_fundamental_hz[ok], 100 * sub.array_damping_ratio[ok], marker="s", color="g", s=30,
+                   label="all requirements met")
+        bad_stab = ~sub.closed_loop_stable
+        ax.scatter(sub.array_fundamental_hz[bad_stab], 100 * sub.array_damping_ratio[bad_stab], marker="x",
+                   color="r", label="closed loop unstable")
+        other = ~ok & ~bad_stab
+        ax.scatter(sub.array_fundamental_hz[other], 100 * sub.array_damping_ratio[other], marker="o",
+                   facecolors="none", edgecolors="0.5", label="stable, a requirement fails")
+        c = thresholds_curve[thresholds_curve.loop_model == lm].sort_values("array_fundamental_hz")
+        for col, status, style, lab in (
+                ("min_damping_for_stability", "stability_status", "r-", "stability boundary"),
+                ("min_damping_for_gain_margin", "gain_margin_status", "b--", "gain-margin boundary"),
+                ("min_damping_for_torque_band", "torque_band_status", "k:", "torque-band boundary")):
+            y = (100 * c[col]).where(c[status] == "found")
+            ax.loglog(c.array_fundamental_hz, y, style, lw=1.6, marker="|", label=lab)
+        ax.set_xlabel("array fundamental frequency (Hz)")
+        ax.set_title(f"{lm} loop")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].set_ylabel("array damping ratio (%)")
+    axes[0].legend(fontsize=7, loc="lower left")
+    fig.suptitle("Feasibility map: array frequency x damping (boundaries by bisection; "
+                 "a boundary is absent where the requirement holds at any damping)")
+    fig.savefig(path, dpi=130)
+
+
+def _plot_plant_phase(pp, path):
+    fig, ax = new_figure()
+    for lm, style in zip(LOOP_MODELS, ("C3", "C0")):
+        ax.plot(pp.freq_hz, pp[f"plant_phase_deg_{lm}"], style, label=f"{lm} plant P_zz")
+    ax.axhline(-180, color="k", lw=0.8)
+    ax.set_xlabel("frequency (Hz)")
+    ax.set_ylabel("phase (deg)")
+    ax.set_title("z-axis plant phase near the arrays' first coupled mode (0.7 %)")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    fig.savefig(path, dpi=130)
+
+
+def _run(study, out, quiet):
+    design, o = study.design, study.options
+    steps = _progress(range(7), quiet, "attitude study", total=7)
+    table1 = _table1(design)
+    write_csv(table1, out / "table1_margins.csv")
+    steps.update()
+    comparison = _python_control_comparison(design)
+    write_csv(comparison, out / "python_control_comparison.csv")
+    steps.update()
+    fig6 = _fig6(design, o, quiet)
+    write_csv(fig6, out / "fig6_gain_margin_vs_array_damping.csv")
+    _plot_fig6(fig6, design, out / "fig6_gain_margin_vs_array_damping.png")
+    steps.update()
+    thresholds = _thresholds(design, o["threshold_fundamentals_hz"], o, quiet)
+    write_csv(thresholds, out / "damping_thresholds.csv")
+    steps.update()
+    f_curve = np.geomspace(o["map_fundamental_min_hz"], o["map_fundamental_max_hz"], o["boundary_fundamentals"])
+    curve = _thresholds(design, list(f_curve), o, quiet)
+    write_csv(curve, out / "feasibility_boundaries.csv")
+    fmap = _map(design, o, quiet)
+    write_csv(fmap, out / "feasibility_map.csv")
+    _plot_map(fmap, curve, out / "feasibility_map.png")
+    steps.update()
+    pp = _plant_phase(design)
+    write_csv(pp, out / "plant_phase_near_array_mode.csv")
+    _plot_plant_phase(pp, out / "plant_phase_near_array_mode.png")
+    sens = _participation_sensitivity(design, o)
+    write_csv(sens, out / "threshold_sensitivity.csv")
+    xy = _xy_sensitivity(design)
+    write_csv(xy, out / "table1_xy_sensitivity.csv")
+    steps.update()
+    (out / "summary.md").write_text(_summary(design, table1, comparison, thresholds, pp, sens, xy))
+    steps.update()
+    steps.close()
+    return {}
+
+
+def _fmt(v, spec=".3g"):
+    if isinstance(v, float) and math.isnan(v):
+        return "n/a"
+    if isinstance(v, float) and math.isinf(v):
+        return "inf"
+    return format(v, spec)
+
+
+def _summary(design, table1, comparison, thresholds, pp, sens, xy):
+    gm_req = design.requirements.min_gain_margin_db
+    lines = [
+        "# Attitude loop: Table 1, Fig. 6 and the array-damping thresholds",
+        "",
+        "Computed by `vipopt run studies/attitude_loop.toml` from `studies/paper_design.toml`",
+        "(K_p = 2000, K_i = 0.1, K_d = 3200 on every axis; arrays 1.02/4.86/6.35 Hz, 0.7 %).",
+        "Margins are loop-at-a-time (loop broken at one axis's actuator, the other two closed),",
+        "from the exact state-space frequency response with every crossing refined to machine",
+        "precision. Two plants: **cascade** (rigid bus driven by the VIP's transmitted torque,",
+        "C(s) G_ii(s) / (I_b s^2)) and **coupled** (bus attitude from the full model).",
+        "",
+        "## Table 1 beside the paper",
+        "",
+        "| loop | axis | GM (dB) | paper | PM (deg) | paper | bandwidth (Hz) | paper |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for _, r in table1.iterrows():
+        lines.append(f"| {r.loop_model} | {r.axis} | {r.gain_margin_db:.2f} | {r.paper_gain_margin_db} | "
+                     f"{r.phase_margin_deg:.1f} | {r.paper_phase_margin_deg} | {r.bandwidth_hz:.3f} | {r.paper_bandwidth_hz} |")
+    t = table1.set_index(["loop_model", "axis"])
+    dpm = table1.phase_margin_deg - table1.paper_phase_margin_deg
+    dbw = 100 * (table1.bandwidth_hz / table1.paper_bandwidth_hz - 1)
+    cz = t.loc[("cascade", "z")]
+    lines += [
+        "",
+        f"- **z axis, cascade:** GM {cz.gain_margin_db:.2f} dB against the paper's 23.7 dB "
+        f"({cz.gain_margin_db - 23.7:+.2f} dB). The z phase crossover is at {cz.phase_crossover_hz:.2f} Hz, by",
+        "  the theta_z isolator resonance, so the z gain margin is set by k, c, I_p,zz and I_b,zz, all",
+        "  printed in the paper.",
+        f"- **Phase margins** differ from the paper's by {dpm.min():+.1f} to {dpm.max():+.1f} deg and "
+        f"**bandwidths** by {dbw.min():+.1f} to {dbw.max():+.1f} %,",
+        "  over every axis and both plants. Both are set by the rigid-body PID loop near 0.4 Hz, where",
+        "  the two plants agree; an offset common to all axes points to a difference in the loop itself",
+        "  (for example a derivative filter or a bandwidth definition the paper does not state) rather",
+        "  than in the platform.",
+        "- **x and y gain margins** are far below the paper's. They are set by the rocking modes near",
+        "  7.3 Hz, whose torque transmissibility about the bus origin grows with the lever arm r_db",
+        "  and with the payload's mass-centre height, both unstated. `table1_xy_sensitivity.csv`:",
+        "",
+        "| r_db,z (m) | payload c_p,z (m) | GM x (dB) | GM y (dB) | GM z (dB) |",
+        "|---|---|---|---|---|",
+    ]
+    for _, r in xy.iterrows():
+        lines.append(f"| {r.r_db_z_m:.3f} | {r.payload_mass_centre_z_m:+.2f} | {r.gain_margin_db_x:.2f} | "
+                     f"{r.gain_margin_db_y:.2f} | {r.gain_margin_db_z:.2f} |")
+    lines += [
+        "",
+        "  The paper's 16.3/14.5 dB need a short lever arm (r_db near 0, mass centre at or below the",
+        "  joint plane). vipopt keeps its argued defaults (r_db = 0.75 m, c_p = 0) and does not tune",
+        "  them to the table; with them the paper design's y margin is close to the 6 dB minimum.",
+        "",
+        "## python-control on the same loops",
+        "",
+        "| loop | axis | ours GM (dB) | ss->tf GM (dB) | FRD GM (dB) | ours PM | ss->tf PM | FRD PM |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for _, r in comparison.iterrows():
+        lines.append(f"| {r.loop_model} | {r.axis} | {_fmt(r.ours_gain_margin_db, '.2f')} | "
+                     f"{_fmt(r.get('tf_gain_margin_db', math.nan), '.2f')} | {_fmt(r.get('frd_gain_margin_db', math.nan), '.2f')} | "
+                     f"{_fmt(r.ours_phase_margin_deg, '.2f')} | {_fmt(r.get('tf_phase_margin_deg', math.nan), '.2f')} | "
+                     f"{_fmt(r.get('frd_phase_margin_deg', math.nan), '.2f')} |")
+    lines += [
+        "",
+        _python_control_comment(comparison),
+        "",
+        "## Fig. 6 and the damping thresholds",
+        "",
+        "`fig6_gain_margin_vs_array_damping.png` plots the gain margin of every axis against the",
+        "arrays' damping ratio, for both plants. Thresholds by bisection (`damping_thresholds.csv`):",
+        "",
+        f"| array fundamental (Hz) | loop | min damping, stable | min damping, GM >= {gm_req:g} dB | min damping, torque band |",
+        "|---|---|---|---|---|",
+    ]
+    for _, r in thresholds.iterrows():
+        def cell(v, status):
+            if status == "holds_everywhere":
+                return "any (holds at the search minimum)"
+            if status == "never_holds":
+                return "none up to the search maximum"
+            return f"{100 * v:.4f} %"
+        lines.append(f"| {r.array_fundamental_hz:g} | {r.loop_model} | {cell(r.min_damping_for_stability, r.stability_status)} | "
+                     f"{cell(r.min_damping_for_gain_margin, r.gain_margin_status)} | "
+                     f"{cell(r.min_damping_for_torque_band, r.torque_band_status)} |")
+    row = thresholds[(thresholds.array_fundamental_hz == 1.02) & (thresholds.loop_model == "cascade")]
+    lines += [""]
+    if len(row):
+        r = row.iloc[0]
+        lines += [
+            f"Paper (Fig. 6, theta_z): unstable below 0.1 %, satisfactory above 0.15 %. Cascade at 1.02 Hz:",
+            f"unstable below {_fmt(100 * r.min_damping_for_stability, '.3f')} %, gain margin >= {gm_req:g} dB from "
+            f"{_fmt(100 * r.min_damping_for_gain_margin, '.3f')} %.",
+            "",
+        ]
+    lines += [
+        _coupled_comment(thresholds, gm_req),
+        "",
+        "**Why the readings differ.** Below the VIP's corner frequencies the struts are stiff, so the",
+        "CMG torque on the payload and the attitude sensor on the bus are nearly collocated: in the",
+        "coupled plant the arrays' first mode appears as an antiresonance followed by a resonance,",
+        "which adds phase *lead*. The cascade multiplies G_zz, in which the same mode appears as a",
+        "resonance followed by an antiresonance, by a rigid 1/(I_b s^2) whose I_b already contains",
+        "the arrays: the plant then has phase *lag* at the mode, and with the PID's own phase there",
+        "the loop crosses -180 deg with a gain that grows as the damping falls.",
+        "`plant_phase_near_array_mode.png` shows both phases (the rigid body alone is -180 deg):",
+    ]
+    for lm in LOOP_MODELS:
+        ph = pp[f"plant_phase_deg_{lm}"]
+        lines.append(f"- {lm}: plant phase between {ph.min():.1f} and {ph.max():.1f} deg over 0.8-1.6 Hz")
+    lines += [
+        "",
+        "So the paper's threshold near 0.1 % is a property of the cascade reading. The cascade",
+        "threshold scales with the arrays' modal participation (`threshold_sensitivity.csv`):",
+        "",
+        "| input | value | cascade: min damping for stability | coupled |",
+        "|---|---|---|---|",
+    ]
+    for _, r in sens.iterrows():
+        lines.append(f"| {r.input} | {r.value:g} | {_fmt(100 * r.cascade_min_damping_for_stability, '.4f')} % | "
+                     f"{_fmt(100 * r.coupled_min_damping_for_stability, '.4f')} % |")
+    lines += [
+        "",
+        "(A value equal to the search minimum, 0.001 %, means stable over the whole search range.)",
+        "",
+        "**What a designer should take from this.** In the coupled model the arrays' damping is",
+        "bound by the unaffected-torque requirement, not by stability: see the torque-band column",
+        "and `feasibility_map.png`. A damping device on the arrays is needed for the torque band, and",
+        "for stability only if the cascade reading is believed.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _python_control_comment(comparison):
+    def differs(label):
+        col = f"{label}_gain_margin_db"
+        if col not in comparison:
+            return len(comparison)
+        d1 = (comparison[col] - comparison.ours_gain_margin_db).abs() > 0.05
+        d2 = (comparison[f"{label}_phase_margin_deg"] - comparison.ours_phase_margin_deg).abs() > 0.05
+        return int((d1 | d2).sum())
+
+    n = len(comparison)
+    return (f"python-control's `stability_margins` fed with the loop as a state-space system (it converts "
+            f"to a transfer function) differs from vipopt on {differs('tf')} of {n} loops (by more than 0.05 dB "
+            f"or 0.05 deg); fed with vipopt's exact frequency response on a 1000-point grid (FRD), it differs "
+            f"on {differs('frd')} of {n}. The transfer-function conversion of a 39-state loop loses the "
+            "lightly damped modes in its polynomial coefficients (model-notes.md saw the same), so only the "
+            "FRD route is trusted, and only as a cross-check: it depends on its grid, vipopt's crossings do "
+            "not (tested). python-control picks the gain margin closest to 0 dB in either direction; vipopt "
+            "reports the upward margin and the gain-reduction margin separately "
+            "(`gain_reduction_margin_db` in table1_margins.csv).")
+
+
+def _coupled_comment(thresholds, gm_req):
+    c = thresholds[thresholds.loop_model == "coupled"]
+    parts = []
+    for _, r in c.iterrows():
+        st = "at any damping searched" if r.stability_status == "holds_everywhere" else \
+            f"from {100 * r.min_damping_for_stability:.4f} %"
+        parts.append(f"{r.array_fundamental_hz:g} Hz: stable {st}")
+    return ("The coupled loop: " + "; ".join(parts) + ". Where it has a threshold at all (see feasibility_boundaries.csv) it lies well "
+            "below the paper's 0.1 %.")
+
+
+def _register():
+    from .studies import register
+
+    register("attitude_loop", _OPTIONS, _run, _validate,
+             "Table 1 margins, Fig. 6, array-damping thresholds and feasibility map, both loop plants")
+
+
+_register()
