@@ -27,7 +27,8 @@ from .arrays import body_frame_coupling
 from .errors import DesignError
 from .geometry import skew, strut_directions
 
-__all__ = ["StructuralModel", "build_model", "check_mass_matrix", "mass_matrix", "strut_basis"]
+__all__ = ["StructuralModel", "build_model", "check_mass_matrix", "mass_matrix", "strut_basis",
+           "ParametricStructure", "parametric_structure", "assemble"]
 
 
 def _parallel_axis(inertia_cm, mass, offset):
@@ -119,12 +120,6 @@ def strut_basis(design):
     return K_unit, E_unit
 
 
-def _array_modal_diagonals(design):
-    omega = np.concatenate([2 * np.pi * np.asarray(a.frequencies_hz, float) for a in design.arrays] or [np.zeros(0)])
-    zeta = np.concatenate([np.asarray(a.damping_ratio, float) for a in design.arrays] or [np.zeros(0)])
-    return omega**2, 2.0 * zeta * omega
-
-
 def rigid_body_modes(design):
     """The six rigid-body modes of the free-floating structure, shape (n, 6).
 
@@ -201,6 +196,105 @@ class StructuralModel:
         return A, B, C, np.zeros((6, 6))
 
 
+class _NumpyOps:
+    """Array operations for :func:`assemble` with numpy (CasADi supplies its own)."""
+
+    @staticmethod
+    def const(a):
+        return np.asarray(a, float)
+
+    @staticmethod
+    def diag(v):
+        return np.diag(np.asarray(v, float))
+
+
+NUMPY_OPS = _NumpyOps()
+
+
+@dataclass(frozen=True)
+class ParametricStructure:
+    """The design-independent pieces of K, C, K_e and C_e.
+
+    Strut stiffness and damping, and the arrays' modal frequencies and damping, enter the model
+    linearly through these constant matrices; the mass matrix does not depend on them.
+
+    Attributes
+    ----------
+    M : ndarray, shape (n, n)
+    K_unit : ndarray, shape (N, n, n)
+        Unit strut stiffness matrices G_i^T s_i s_i^T G_i.
+    E_unit : ndarray, shape (N, 6, n)
+        Unit output rows of Eq. 12.
+    modal_selection : ndarray, shape (n, m_total)
+        Places the modal diagonal of K_f and C_f (Eq. 11) in the full matrices.
+    mode_ratio : ndarray, shape (m_total,)
+        Each array mode's frequency over the lowest array frequency of the design.
+    U : ndarray, shape (n, 6)
+    rigid_modes, flexible_basis : ndarray
+    """
+
+    M: np.ndarray
+    K_unit: np.ndarray
+    E_unit: np.ndarray
+    modal_selection: np.ndarray
+    mode_ratio: np.ndarray
+    U: np.ndarray
+    rigid_modes: np.ndarray
+    flexible_basis: np.ndarray
+
+
+def parametric_structure(design):
+    """Constant pieces of the model of a design (see :class:`ParametricStructure`)."""
+    M = mass_matrix(design)
+    K_unit, E_unit = strut_basis(design)
+    n = M.shape[0]
+    m_total = n - 12
+    S = np.zeros((n, m_total))
+    S[12 + np.arange(m_total), np.arange(m_total)] = 1.0
+    f = np.concatenate([np.asarray(a.frequencies_hz, float) for a in design.arrays] or [np.zeros(0)])
+    ratio = f / f.min() if len(f) else f
+    U = np.zeros((n, 6))
+    U[0:6, 0:6] = np.eye(6)
+    Phi = rigid_body_modes(design)
+    Q = scipy.linalg.null_space((M @ Phi).T)
+    return ParametricStructure(M, K_unit, E_unit, S, ratio, U, Phi, Q)
+
+
+def assemble(ps, stiffness_n_per_m, damping_n_s_per_m, mode_omega_rad_s, mode_damping_ratio, ops=NUMPY_OPS):
+    """K, C, K_e and C_e from strut and modal parameters; numpy or CasADi.
+
+    Parameters
+    ----------
+    ps : ParametricStructure
+    stiffness_n_per_m, damping_n_s_per_m : sequence, length N
+        k_i and c_i (numbers or CasADi scalars).
+    mode_omega_rad_s, mode_damping_ratio : vector, length m_total
+        Array modal frequencies w_j (rad/s) and damping ratios zeta_j.
+    ops : object
+        ``const`` and ``diag`` for the array library in use.
+
+    Returns
+    -------
+    K, C, K_e, C_e
+
+    References
+    ----------
+    Eqs. 9-12 of the seed paper: K = sum_i k_i G_i^T s_i s_i^T G_i + blkdiag(0, K_f) with
+    K_f = diag(w_j^2), C_f = diag(2 zeta_j w_j) for mass-normalised modes.
+    """
+    N = ps.K_unit.shape[0]
+    K = sum(stiffness_n_per_m[i] * ops.const(ps.K_unit[i]) for i in range(N))
+    C = sum(damping_n_s_per_m[i] * ops.const(ps.K_unit[i]) for i in range(N))
+    K_e = sum(stiffness_n_per_m[i] * ops.const(ps.E_unit[i]) for i in range(N))
+    C_e = sum(damping_n_s_per_m[i] * ops.const(ps.E_unit[i]) for i in range(N))
+    if ps.modal_selection.shape[1]:
+        S = ops.const(ps.modal_selection)
+        w = mode_omega_rad_s
+        K = K + S @ ops.diag(w * w) @ S.T
+        C = C + S @ ops.diag(2.0 * mode_damping_ratio * w) @ S.T
+    return K, C, K_e, C_e
+
+
 def build_model(design):
     """Assemble the coupled linear model of a design.
 
@@ -216,20 +310,9 @@ def build_model(design):
     ----------
     Eqs. 9-12, seed paper; model-notes.md for the block rows and signs.
     """
-    M = mass_matrix(design)
-    K_unit, E_unit = strut_basis(design)
-    k = np.asarray(design.struts.stiffness_n_per_m, float)
-    c = np.asarray(design.struts.damping_n_s_per_m, float)
-    K = np.tensordot(k, K_unit, axes=1)
-    C = np.tensordot(c, K_unit, axes=1)
-    Kd, Cd = _array_modal_diagonals(design)
-    idx = np.arange(12, M.shape[0])
-    K[idx, idx] += Kd
-    C[idx, idx] += Cd
-    K_e = np.tensordot(k, E_unit, axes=1)
-    C_e = np.tensordot(c, E_unit, axes=1)
-    U = np.zeros((M.shape[0], 6))
-    U[0:6, 0:6] = np.eye(6)
-    Phi = rigid_body_modes(design)
-    Q = scipy.linalg.null_space((M @ Phi).T)
-    return StructuralModel(design, M, C, K, K_e, C_e, U, Phi, Q)
+    ps = parametric_structure(design)
+    omega = np.concatenate([2 * np.pi * np.asarray(a.frequencies_hz, float) for a in design.arrays] or [np.zeros(0)])
+    zeta = np.concatenate([np.asarray(a.damping_ratio, float) for a in design.arrays] or [np.zeros(0)])
+    K, C, K_e, C_e = assemble(ps, np.asarray(design.struts.stiffness_n_per_m, float),
+                              np.asarray(design.struts.damping_n_s_per_m, float), omega, zeta)
+    return StructuralModel(design, ps.M, C, K, K_e, C_e, ps.U, ps.rigid_modes, ps.flexible_basis)

@@ -42,7 +42,8 @@ class OptionSpec:
     ----------
     name : str
     kind : str
-        ``"number"``, ``"int"``, ``"numbers"``, ``"string"`` or ``"strings"``.
+        ``"number"``, ``"int"``, ``"numbers"``, ``"string"``, ``"strings"``, ``"bool"`` or
+        ``"table"`` (checked by the kind's own validator).
     default : object
     check : str
         ``"positive"``, ``"nonnegative"``, ``"unit_interval"`` or ``""``.
@@ -99,6 +100,16 @@ def _read_option(spec, value, source, section):
     elif spec.kind == "string":
         if not isinstance(value, str):
             fail("a string", value)
+        out = value
+        vals = []
+    elif spec.kind == "table":
+        if not isinstance(value, dict):
+            fail("a table", value)
+        out = value
+        vals = []
+    elif spec.kind == "bool":
+        if not isinstance(value, bool):
+            fail("true or false", value)
         out = value
         vals = []
     elif spec.kind == "strings":

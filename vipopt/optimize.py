@@ -1,0 +1,716 @@
+"""Differentiable CasADi formulation and constrained co-design with IPOPT.
+
+The symbolic model uses the same assembly as the numeric one (:func:`vipopt.structure.assemble`
+with CasADi operations), so there is one description of the physics; the tests check the two
+paths agree to 1e-10 on random designs. Frequency responses are written in real block form,
+(jw I - A)^-1 B -> [[K - w^2 M, -w C], [w C, K - w^2 M]] on the flexible subspace, because
+CasADi has no complex type.
+
+Smooth requirement formulations (each implies its exact requirement at the sample frequencies):
+
+isolation
+    |G_ii(j w_k)|^2 <= tau^2 for sample frequencies w_k >= 2 pi 100 Hz.
+torque band
+    (1 - eps)^2 <= |G_ii(j w_k)|^2 <= (1 + eps)^2 for samples in (0, 2 Hz], some of them placed
+    relative to the arrays' fundamental so that they follow the array resonances.
+gain margin
+    Re L_i(j w_k) >= -10^(-GM_min/20) for samples above the rigid-body gain crossover. Every
+    crossing of the negative real axis in that band then has |L_i| <= 10^(-GM_min/20), i.e. a
+    gain margin of at least GM_min: the smooth form is never weaker than the exact one there.
+phase margin (optional)
+    |1 + L_i(j w_k)|^2 >= (2 sin(PM_min / 2))^2: the Nyquist curve avoids the disc around -1
+    that contains the unit-circle arc within PM_min of -1, which implies PM >= PM_min.
+
+Sampling can still miss a peak between samples. So every solution is re-verified with the exact
+checks (Hamiltonian band peaks, exact margins, closed-loop eigenvalues). Where an exact check
+fails, the frequency at which it fails is added to spare sample slots (passed to the solver
+through its parameters, so the solver is built once) and the problem is solved again from the
+last point: an exchange method. A design that still fails is reported infeasible.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+
+import casadi as ca
+import numpy as np
+
+from .design import AXES, DIRECTIONS
+from .structure import assemble, parametric_structure
+
+__all__ = ["DesignVariable", "CoDesignProblem", "OptimizationResult", "OBJECTIVES", "VARIABLES",
+           "SymbolicModel"]
+
+TWO_PI = 2.0 * np.pi
+
+#: Design variables and the design quantity each sets.
+VARIABLES = ("strut_stiffness_n_per_m", "strut_damping_n_s_per_m", "array_fundamental_hz", "array_damping_ratio")
+
+#: Objectives (all minimised).
+OBJECTIVES = {
+    "min_isolation_peak": "largest |G_ii| above the isolation band edge",
+    "max_min_gain_margin": "maximise the smallest gain margin (minimise 10^(-GM/20))",
+    "min_array_fundamental": "lowest array fundamental frequency",
+    "min_array_damping": "lowest array damping ratio",
+    "min_strut_stiffness": "lowest (mean) strut stiffness",
+}
+
+
+@dataclass(frozen=True)
+class DesignVariable:
+    """One design variable, optimised in scaled form.
+
+    Attributes
+    ----------
+    name : str
+        One of :data:`VARIABLES`.
+    lower, upper : float
+        Bounds in physical units.
+    scale : {"log", "linear"}
+        The optimiser works on log10(value), or on (value - lower) / (upper - lower).
+    per_strut : bool
+        For strut stiffness and damping: one variable per strut instead of one shared value.
+    """
+
+    name: str
+    lower: float
+    upper: float
+    scale: str = "log"
+    per_strut: bool = False
+
+    def size(self, n_struts):
+        return n_struts if self.per_strut else 1
+
+    def to_scaled(self, value):
+        value = np.asarray(value, float)
+        if self.scale == "log":
+            return np.log10(value)
+        return (value - self.lower) / (self.upper - self.lower)
+
+    def from_scaled(self, z, lib=np):
+        if self.scale == "log":
+            return 10.0 ** z if lib is np else 10.0 ** z
+        return self.lower + z * (self.upper - self.lower)
+
+    def scaled_bounds(self):
+        return (float(self.to_scaled(self.lower)), float(self.to_scaled(self.upper)))
+
+
+class _CasadiOps:
+    @staticmethod
+    def const(a):
+        return ca.DM(np.asarray(a, float))
+
+    @staticmethod
+    def diag(v):
+        return ca.diag(v)
+
+
+CASADI_OPS = _CasadiOps()
+
+
+def _cmul(a, b):
+    ar, ai = a
+    br, bi = b
+    return (ar @ br - ai @ bi, ar @ bi + ai @ br)
+
+
+def _csolve(a, b):
+    """Solve the complex system a x = b in real block form."""
+    ar, ai = a
+    br, bi = b
+    n = ar.shape[0]
+    big = ca.vertcat(ca.horzcat(ar, -ai), ca.horzcat(ai, ar))
+    x = ca.solve(big, ca.vertcat(br, bi))
+    return (x[:n, :], x[n:, :])
+
+
+class SymbolicModel:
+    """CasADi expressions of the coupled model for symbolic strut and array parameters.
+
+    Parameters
+    ----------
+    design : Design
+        Supplies everything that is not a design variable.
+    k, c : casadi.MX, shape (N,)
+        Strut stiffness and damping (N/m, N s/m).
+    f_fund : casadi.MX or float
+        Array fundamental frequency (Hz); every mode keeps its ratio to it.
+    zeta : casadi.MX or float
+        Array damping ratio of every mode.
+    """
+
+    def __init__(self, design, k, c, f_fund, zeta):
+        self.design = design
+        ps = parametric_structure(design)
+        self.ps = ps
+        m_total = len(ps.mode_ratio)
+        omega = TWO_PI * f_fund * ca.DM(ps.mode_ratio) if m_total else ca.DM.zeros(0, 1)
+        z = zeta * ca.DM.ones(m_total, 1) if m_total else ca.DM.zeros(0, 1)
+        kk = [k[i] for i in range(design.struts.count)]
+        cc = [c[i] for i in range(design.struts.count)]
+        K, C, K_e, C_e = assemble(ps, kk, cc, omega, z, CASADI_OPS)
+        Q = ca.DM(ps.flexible_basis)
+        self.Mf = ca.DM(ps.flexible_basis.T @ ps.M @ ps.flexible_basis)
+        self.Kf = Q.T @ K @ Q
+        self.Cf = Q.T @ C @ Q
+        self.Uf = ca.DM(ps.flexible_basis.T @ ps.U)
+        self.Kef = K_e @ Q
+        self.Cef = C_e @ Q
+        self.K, self.C, self.K_e, self.C_e = K, C, K_e, C_e
+        Phi = ps.rigid_modes
+        self.rigid_gain = ca.DM(Phi[9:12] @ np.linalg.solve(Phi.T @ ps.M @ Phi, Phi.T @ ps.U[:, 3:6]))
+        self.flex_theta = ca.DM(ps.flexible_basis[9:12])
+        self.Ib_inv = ca.DM(np.linalg.inv(ps.M[9:12, 9:12]))
+        ctrl = design.controller
+        self.kp = np.asarray(ctrl.proportional_gain_n_m_per_rad, float)
+        self.ki = np.asarray(ctrl.integral_gain_n_m_per_rad_s, float)
+        self.kd = np.asarray(ctrl.derivative_gain_n_m_s_per_rad, float)
+        self.loop_model = ctrl.loop_model
+
+    def flexible_solution(self, w):
+        """(Re, Im) of the modal response eta = Z(jw)^-1 U_f, shape (n - 6, 6)."""
+        Zr = self.Kf - w * w * self.Mf
+        Zi = w * self.Cf
+        return _csolve((Zr, Zi), (self.Uf, ca.DM.zeros(self.Uf.shape)))
+
+    def transmissibility(self, w, eta=None):
+        """(Re, Im) of G(jw) (Eq. 14), 6 x 6."""
+        er, ei = self.flexible_solution(w) if eta is None else eta
+        return (self.Kef @ er - w * (self.Cef @ ei), self.Kef @ ei + w * (self.Cef @ er))
+
+    def plant(self, w, eta=None):
+        """(Re, Im) of P(jw), commanded torque to bus attitude, 3 x 3."""
+        if eta is None:
+            eta = self.flexible_solution(w)
+        if self.loop_model == "coupled":
+            er, ei = eta
+            return (-self.rigid_gain / (w * w) + self.flex_theta @ er[:, 3:6], self.flex_theta @ ei[:, 3:6])
+        Gr, Gi = self.transmissibility(w, eta)
+        return (-(self.Ib_inv @ Gr[3:6, 3:6]) / (w * w), -(self.Ib_inv @ Gi[3:6, 3:6]) / (w * w))
+
+    def loop(self, w, axis, eta=None):
+        """(Re, Im) of L_i(jw), loop broken at axis i with the other axes closed."""
+        i = AXES.index(axis)
+        Pr, Pi = self.plant(w, eta)
+        kr = [float(self.kp[j]) for j in range(3)]
+        kim = [self.kd[j] * w - self.ki[j] / w for j in range(3)]
+        kr_other = ca.diag(ca.vertcat(*[0 if j == i else kr[j] for j in range(3)]))
+        ki_other = ca.diag(ca.vertcat(*[0 if j == i else kim[j] for j in range(3)]))
+        Ar, Ai = _cmul((Pr, Pi), (kr_other, ki_other))
+        cr, ci = _csolve((ca.DM.eye(3) + Ar, Ai), (Pr, Pi))
+        return (kr[i] * cr[i, i] - kim[i] * ci[i, i], kr[i] * ci[i, i] + kim[i] * cr[i, i])
+
+
+@dataclass
+class OptimizationResult:
+    """Outcome of one co-design run (one start, with its exchange rounds).
+
+    Attributes
+    ----------
+    values : dict
+        Design variable name to its value (physical units; an array when per strut).
+    design : Design
+        The design at the optimum.
+    objective : float
+        Objective at the optimum from the exact checks (physical units of the objective).
+    feasible : bool
+        Every exact requirement holds.
+    success : bool
+        IPOPT reported success on the last round.
+    status : str
+        IPOPT's return status of the last round.
+    requirements : list of RequirementResult
+        Exact value, bounds and slack of every requirement.
+    active : list of str
+        Requirements whose exact slack is within 1e-3 of their limit's scale.
+    smooth_constraints : list of dict
+        The smooth constraints of the last round: name, value, lower, upper, slack.
+    iterations : int
+    wall_time_s : float
+    exchange_rounds : int
+    history : dict
+        IPOPT's per-iteration ``obj``, ``inf_pr`` and ``inf_du`` over all rounds.
+    start : int
+    message : str
+    """
+
+    values: dict
+    design: object
+    objective: float
+    feasible: bool
+    success: bool
+    status: str
+    requirements: list
+    active: list
+    smooth_constraints: list
+    iterations: int
+    wall_time_s: float
+    exchange_rounds: int
+    history: dict
+    start: int
+    message: str = ""
+
+
+@dataclass
+class _Block:
+    name: str
+    expr: list
+    lower: list
+    upper: list
+    labels: list
+    slot: list = field(default_factory=list)  # parameter slot index per row, -1 when fixed
+
+
+BACKOFF = 1e-6
+
+
+def _backoff(bound, direction):
+    """Tighten a finite non-zero bound by BACKOFF relative (direction +1: raise, -1: lower)."""
+    if not math.isfinite(bound) or bound == 0:
+        return bound
+    return bound + direction * BACKOFF * abs(bound)
+
+
+def _is_active(r, rtol=1e-3):
+    """A requirement is active when its value sits within rtol of the nearer finite bound."""
+    if not math.isfinite(r.slack):
+        return False
+    bound = r.lower if abs(r.value - r.lower) <= abs(r.upper - r.value) else r.upper
+    return math.isfinite(bound) and abs(r.value - bound) <= rtol * abs(bound)
+
+
+class CoDesignProblem:
+    """A co-design problem: variables, objective and the requirement set, built once.
+
+    Parameters
+    ----------
+    design : Design
+        Base design: every quantity that is not a variable, and the requirement set.
+    variables : sequence of DesignVariable
+    objective : str
+        One of :data:`OBJECTIVES`.
+    min_phase_margin_deg : float, optional
+        Adds the smooth phase-margin constraint.
+    gain_margin_band_min_hz : float
+        Lower edge of the gain-margin sample band (above the rigid-body gain crossover).
+    spare_slots : int
+        Sample slots per requirement reserved for the exchange method.
+    ipopt_options : dict, optional
+    """
+
+    def __init__(self, design, variables, objective="min_isolation_peak", min_phase_margin_deg=None,
+                 gain_margin_band_min_hz=0.6, spare_slots=6, ipopt_options=None):
+        if objective not in OBJECTIVES:
+            raise ValueError(f"objective: expected one of {', '.join(OBJECTIVES)}, found {objective!r}")
+        names = [v.name for v in variables]
+        for n in names:
+            if n not in VARIABLES:
+                raise ValueError(f"variable: expected one of {', '.join(VARIABLES)}, found {n!r}")
+        if len(set(names)) != len(names):
+            raise ValueError("variables: each may appear once")
+        self.design = design
+        self.variables = tuple(variables)
+        self.objective_name = objective
+        self.min_phase_margin_deg = min_phase_margin_deg
+        self.gm_band_min_hz = gain_margin_band_min_hz
+        self.spare = spare_slots
+        self.req = design.requirements
+        self._build(ipopt_options or {})
+
+    # -- scaled vector <-> physical values -------------------------------------------------
+
+    def _layout(self):
+        N = self.design.struts.count
+        out, start = {}, 0
+        for v in self.variables:
+            n = v.size(N)
+            out[v.name] = (v, slice(start, start + n))
+            start += n
+        return out, start
+
+    def physical(self, z, lib=np):
+        """Physical k (N,), c (N,), fundamental (Hz) and damping for a scaled vector."""
+        d = self.design
+        N = d.struts.count
+        layout, _ = self._layout()
+        f0 = min(float(np.min(a.frequencies_hz)) for a in d.arrays) if d.arrays and any(
+            a.mode_count for a in d.arrays) else 1.0
+        zeta0 = float(d.arrays[0].damping_ratio[0]) if d.arrays and d.arrays[0].mode_count else 0.0
+
+        def get(name, default):
+            if name not in layout:
+                return default
+            v, sl = layout[name]
+            val = v.from_scaled(z[sl], lib)
+            return val
+
+        k = get("strut_stiffness_n_per_m", None)
+        c = get("strut_damping_n_s_per_m", None)
+        if lib is np:
+            k = np.asarray(d.struts.stiffness_n_per_m, float) if k is None else np.broadcast_to(k, (N,)).astype(float)
+            c = np.asarray(d.struts.damping_n_s_per_m, float) if c is None else np.broadcast_to(c, (N,)).astype(float)
+        else:
+            k = ca.DM(d.struts.stiffness_n_per_m) if k is None else (k if k.shape[0] == N else ca.repmat(k, N, 1))
+            c = ca.DM(d.struts.damping_n_s_per_m) if c is None else (c if c.shape[0] == N else ca.repmat(c, N, 1))
+        f = get("array_fundamental_hz", f0)
+        zeta = get("array_damping_ratio", zeta0)
+        return k, c, f, zeta
+
+    def design_at(self, z):
+        """The numeric Design for a scaled vector."""
+        k, c, f, zeta = self.physical(np.asarray(z, float))
+        d = self.design.with_struts(k, c)
+        names = [v.name for v in self.variables]
+        if "array_fundamental_hz" in names or "array_damping_ratio" in names:
+            d = d.with_arrays(fundamental_hz=float(np.asarray(f).ravel()[0]) if "array_fundamental_hz" in names else None,
+                              damping_ratio=float(np.asarray(zeta).ravel()[0]) if "array_damping_ratio" in names else None)
+        return d
+
+    def scaled_start(self, design=None):
+        """Scaled vector of a design's values, clipped into the bounds."""
+        d = self.design if design is None else design
+        layout, n = self._layout()
+        z = np.zeros(n)
+        f0 = min(float(np.min(a.frequencies_hz)) for a in d.arrays) if d.arrays else 1.0
+        values = {"strut_stiffness_n_per_m": d.struts.stiffness_n_per_m,
+                  "strut_damping_n_s_per_m": d.struts.damping_n_s_per_m,
+                  "array_fundamental_hz": f0,
+                  "array_damping_ratio": float(d.arrays[0].damping_ratio[0]) if d.arrays else 0.0}
+        for name, (v, sl) in layout.items():
+            val = np.asarray(values[name], float)
+            val = val if v.per_strut else np.mean(val)
+            z[sl] = v.to_scaled(np.clip(val, v.lower, v.upper))
+        return z
+
+    def bounds(self):
+        layout, n = self._layout()
+        lo, hi = np.zeros(n), np.zeros(n)
+        for v, sl in layout.values():
+            a, b = v.scaled_bounds()
+            lo[sl], hi[sl] = a, b
+        return lo, hi
+
+    # -- building ----------------------------------------------------------------------------
+
+    def _sample_sets(self):
+        req = self.req
+        iso = list(req.isolation_band_min_hz * np.array([1.0, 1.1, 1.25, 1.5, 2.0, 3.0, 5.0, 10.0, 30.0]))
+        tq_abs = list(np.geomspace(1e-3, req.torque_band_max_hz, 40))
+        tq_rel = list(np.geomspace(0.9, 1.6, 36))  # times the array fundamental, capped at the band edge
+        gm_abs = list(np.geomspace(self.gm_band_min_hz, 200.0, 50))
+        gm_rel = list(np.geomspace(3.0, 25.0, 60))  # times sqrt(k / k_base): follows the suspension modes
+        pm = list(np.geomspace(0.1, 2.0, 30))
+        return iso, tq_abs, tq_rel, gm_abs, gm_rel, pm
+
+    def _build(self, ipopt_options):
+        d, req = self.design, self.req
+        layout, n = self._layout()
+        z = ca.MX.sym("z", n)
+        iso, tq_abs, tq_rel, gm_abs, gm_rel, pm = self._sample_sets()
+        n_iso, n_tq, n_gm = len(iso) + self.spare, len(tq_abs) + self.spare, len(gm_abs) + self.spare
+        p = ca.MX.sym("p", n_iso + n_tq + n_gm)
+        self._slots = {"iso": (0, len(iso), n_iso, iso), "tq": (n_iso, len(tq_abs), n_tq, tq_abs),
+                       "gm": (n_iso + n_tq, len(gm_abs), n_gm, gm_abs)}
+        self.n_p = n_iso + n_tq + n_gm
+        k, c, f0, zeta = self.physical(z, lib=ca)
+        has_arrays = bool(len(parametric_structure(d).mode_ratio))
+        sym = SymbolicModel(d, k, c, f0 if has_arrays else 1.0, zeta if has_arrays else 0.0)
+        self.symbolic = sym
+        k_base = float(np.mean(d.struts.stiffness_n_per_m))
+        k_mean = ca.sum1(k) / d.struts.count
+        blocks = []
+        rot = [DIRECTIONS.index(r) for r in ("rx", "ry", "rz")]
+        dirs = [DIRECTIONS.index(x) for x in req.isolation_directions]
+        tau2 = req.max_transmissibility ** 2
+        eps = req.max_torque_deviation
+        gm_level = 10 ** (-req.min_gain_margin_db / 20)
+        t_epi = None
+        extra = 0
+        if self.objective_name in ("min_isolation_peak", "max_min_gain_margin"):
+            extra = 1
+        zt = ca.MX.sym("t", extra)
+        x_all = ca.vertcat(z, zt)
+
+        # isolation
+        b = _Block("isolation", [], [], [], [], [])
+        for s in range(n_iso):
+            w = TWO_PI * p[s]
+            Gr, Gi = sym.transmissibility(w)
+            for i in dirs:
+                mag2 = Gr[i, i] ** 2 + Gi[i, i] ** 2
+                if self.objective_name == "min_isolation_peak":
+                    b.expr.append(zt[0] ** 2 - mag2)
+                    b.lower.append(0.0)
+                    b.upper.append(math.inf)
+                else:
+                    b.expr.append(mag2)
+                    b.lower.append(0.0)
+                    b.upper.append(tau2)
+                b.labels.append(f"isolation_{DIRECTIONS[i]}")
+                b.slot.append(s)
+        blocks.append(b)
+        # torque band: absolute slots and slots relative to the array fundamental
+        b = _Block("torque", [], [], [], [], [])
+        fmax = req.torque_band_max_hz
+        rel_freqs = [ca.fmin(r * f0, fmax) for r in tq_rel] if has_arrays else []
+        self._f0_base = float(f0) if not isinstance(f0, ca.MX) else self._base_fundamental()
+        f_ratio = f0 / self._f0_base if has_arrays else 1.0
+        for s in range(n_tq + len(rel_freqs)):
+            if s < len(tq_abs):
+                f_s = p[n_iso + s]
+            elif s < n_tq:  # spare slot, stored relative to the fundamental so it follows the arrays
+                f_s = ca.fmin(p[n_iso + s] * f_ratio, fmax)
+            else:
+                f_s = rel_freqs[s - n_tq]
+            w = TWO_PI * f_s
+            Gr, Gi = sym.transmissibility(w)
+            for i in rot:
+                b.expr.append(Gr[i, i] ** 2 + Gi[i, i] ** 2)
+                b.lower.append((1 - eps) ** 2)
+                b.upper.append((1 + eps) ** 2)
+                b.labels.append(f"torque_deviation_{DIRECTIONS[i]}")
+                b.slot.append(n_iso + s if s < n_tq else -1)
+        blocks.append(b)
+        # gain margin
+        b = _Block("gain_margin", [], [], [], [], [])
+        scale_k = ca.sqrt(k_mean / k_base)
+        self._k_base = k_base
+        # spare slots are stored relative to sqrt(k / k_base), so they follow the suspension modes
+        g_freqs = ([TWO_PI * p[n_iso + n_tq + s] for s in range(len(gm_abs))]
+                   + [TWO_PI * p[n_iso + n_tq + s] * scale_k for s in range(len(gm_abs), n_gm)]
+                   + [TWO_PI * r * scale_k for r in gm_rel])
+        for s, w in enumerate(g_freqs):
+            eta = sym.flexible_solution(w)
+            for axis in AXES:
+                Lr, Li = sym.loop(w, axis, eta)
+                if self.objective_name == "max_min_gain_margin":
+                    b.expr.append(Lr + zt[0])
+                    b.lower.append(0.0)
+                else:
+                    b.expr.append(Lr)
+                    b.lower.append(-gm_level)
+                b.upper.append(math.inf)
+                b.labels.append(f"gain_margin_{axis}")
+                b.slot.append(n_iso + n_tq + s if s < n_gm else -1)
+        blocks.append(b)
+        if self.min_phase_margin_deg is not None:
+            r2 = (2 * math.sin(math.radians(self.min_phase_margin_deg) / 2)) ** 2
+            b = _Block("phase_margin", [], [], [], [], [])
+            for f in pm + gm_abs:
+                w = TWO_PI * f
+                eta = sym.flexible_solution(w)
+                for axis in AXES:
+                    Lr, Li = sym.loop(w, axis, eta)
+                    b.expr.append((1 + Lr) ** 2 + Li ** 2)
+                    b.lower.append(r2)
+                    b.upper.append(math.inf)
+                    b.labels.append(f"phase_margin_{axis}")
+                    b.slot.append(-1)
+            blocks.append(b)
+
+        # objective
+        name = self.objective_name
+        if name == "min_isolation_peak":
+            J = zt[0]
+        elif name == "max_min_gain_margin":
+            J = zt[0]
+        elif name == "min_array_fundamental":
+            J = ca.log10(f0) if "array_fundamental_hz" in layout else ca.MX(0)
+        elif name == "min_array_damping":
+            J = ca.log10(zeta) if "array_damping_ratio" in layout else ca.MX(0)
+        else:
+            J = ca.log10(k_mean)
+        self.blocks = blocks
+        g = ca.vertcat(*[e for blk in blocks for e in blk.expr])
+        # back the smooth bounds off by BACKOFF (relative) so that an optimum on a bound also
+        # passes the exact check, which is evaluated to a relative 2e-9
+        self._lbg = np.array([_backoff(v, +1) for blk in blocks for v in blk.lower], float)
+        self._ubg = np.array([_backoff(v, -1) for blk in blocks for v in blk.upper], float)
+        self._labels = [lab for blk in blocks for lab in blk.labels]
+        self._row_slot = np.array([s for blk in blocks for s in blk.slot], int)
+        self._n_z = n
+        self._extra = extra
+        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.max_iter": 300,
+                "ipopt.tol": 1e-8, "ipopt.acceptable_tol": 1e-6, "ipopt.constr_viol_tol": 1e-9,
+                "ipopt.bound_relax_factor": 0.0}
+        opts.update(ipopt_options)
+        t0 = time.perf_counter()
+        self.solver = ca.nlpsol("codesign", "ipopt", {"x": x_all, "f": J, "g": g, "p": p}, opts)
+        self.build_time_s = time.perf_counter() - t0
+        # functions for tests and reports
+        self.constraint_function = ca.Function("g", [x_all, p], [g])
+        self.objective_function = ca.Function("f", [x_all, p], [J])
+        self.constraint_jacobian = ca.Function("jac_g", [x_all, p], [ca.jacobian(g, x_all)])
+        self.objective_gradient = ca.Function("grad_f", [x_all, p], [ca.gradient(J, x_all)])
+
+    # -- solving -----------------------------------------------------------------------------
+
+    def initial_parameters(self):
+        """Parameter vector with the fixed samples and spare slots (Hz)."""
+        p = np.zeros(self.n_p)
+        active = np.zeros(self.n_p, bool)
+        for start, n_fixed, n_total, freqs in self._slots.values():
+            p[start:start + n_fixed] = freqs
+            p[start + n_fixed:start + n_total] = freqs[0]
+            active[start:start + n_fixed] = True
+        return p, active
+
+    def _epigraph_upper(self):
+        if self.objective_name == "min_isolation_peak":
+            return _backoff(self.req.max_transmissibility, -1)
+        return _backoff(10 ** (-self.req.min_gain_margin_db / 20), -1)
+
+    def _base_fundamental(self):
+        d = self.design
+        freqs = [float(np.min(a.frequencies_hz)) for a in d.arrays if a.mode_count]
+        return min(freqs) if freqs else 1.0
+
+    def _bounds_for(self, active):
+        lbg, ubg = self._lbg.copy(), self._ubg.copy()
+        off = np.array([s >= 0 and not active[s] for s in self._row_slot])
+        lbg[off], ubg[off] = -math.inf, math.inf
+        return lbg, ubg
+
+    def _extra_start(self, z):
+        if not self._extra:
+            return np.zeros(0)
+        from .requirements import evaluate
+
+        ev = evaluate(self.design_at(z))
+        if self.objective_name == "min_isolation_peak":
+            return np.array([max(v.transmissibility for v in ev.isolation_peaks.values()) * 1.5])
+        gm = min(m.gain_margin_db for m in ev.margins.values())
+        return np.array([10 ** (-gm / 20) * 1.5 if math.isfinite(gm) else 0.5])
+
+    def exact_objective(self, ev, z):
+        """Objective from the exact evaluation (physical units)."""
+        name = self.objective_name
+        k, c, f, zeta = self.physical(np.asarray(z, float))
+        if name == "min_isolation_peak":
+            return max(ev.isolation_peaks[dname].transmissibility for dname in self.req.isolation_directions)
+        if name == "max_min_gain_margin":
+            return min(m.gain_margin_db for m in ev.margins.values())
+        if name == "min_array_fundamental":
+            return float(np.ravel(f)[0])
+        if name == "min_array_damping":
+            return float(np.ravel(zeta)[0])
+        return float(np.mean(k))
+
+    def solve(self, z0=None, start=0, max_rounds=None):
+        """Solve from one start with the exchange method and verify the result exactly.
+
+        Returns
+        -------
+        OptimizationResult
+            Never raises for an infeasible or failed solve; its status says what happened.
+        """
+        from .requirements import evaluate
+
+        t0 = time.perf_counter()
+        z0 = self.scaled_start() if z0 is None else np.asarray(z0, float)
+        lo, hi = self.bounds()
+        lbx = np.concatenate([lo, np.zeros(self._extra)])
+        # the epigraph variable carries the requirement it replaces as its upper bound
+        ubx = np.concatenate([hi, np.full(self._extra, self._epigraph_upper())])
+        x = np.concatenate([z0, np.minimum(self._extra_start(z0), self._epigraph_upper())])
+        p, active = self.initial_parameters()
+        history = {"obj": [], "inf_pr": [], "inf_du": []}
+        iterations, rounds = 0, 0
+        max_rounds = self.spare if max_rounds is None else max_rounds
+        status, success, message = "not run", False, ""
+        ev = None
+        while True:
+            lbg, ubg = self._bounds_for(active)
+            try:
+                sol = self.solver(x0=x, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+                stats = self.solver.stats()
+            except RuntimeError as exc:  # evaluation errors inside IPOPT
+                status, success, message = "solver_error", False, str(exc).splitlines()[0]
+                break
+            x = np.array(sol["x"]).ravel()
+            status, success = stats.get("return_status", "unknown"), bool(stats.get("success", False))
+            iterations += int(stats.get("iter_count", 0))
+            it = stats.get("iterations", {})
+            for key in history:
+                history[key] += list(it.get(key, []))
+            z = np.clip(x[:self._n_z], lo, hi)
+            ev = evaluate(self.design_at(z))
+            if ev.feasible or rounds >= max_rounds:
+                break
+            added = self._exchange(ev, p, active, z)
+            if not added:
+                break
+            rounds += 1
+        z = np.clip(x[:self._n_z], lo, hi)
+        if ev is None:
+            ev = evaluate(self.design_at(z))
+        design = self.design_at(z)
+        g_val = np.array(self.constraint_function(np.concatenate([z, x[self._n_z:]]), p)).ravel()
+        lbg, ubg = self._bounds_for(active)
+        smooth = [{"name": lab, "value": float(v), "lower": float(a), "upper": float(b_),
+                   "slack": float(min(v - a, b_ - v))}
+                  for lab, v, a, b_ in zip(self._labels, g_val, lbg, ubg) if math.isfinite(a) or math.isfinite(b_)]
+        active_names = [r.name for r in ev.requirements if _is_active(r)]
+        k, c, f, zeta = self.physical(z)
+        values = {}
+        for v in self.variables:
+            val = {"strut_stiffness_n_per_m": k, "strut_damping_n_s_per_m": c,
+                   "array_fundamental_hz": np.ravel(f)[0], "array_damping_ratio": np.ravel(zeta)[0]}[v.name]
+            values[v.name] = np.array(val) if v.per_strut else float(np.mean(val))
+        if not ev.feasible and not message:
+            failing = [r.name for r in ev.requirements if not r.passed]
+            message = "exact checks fail: " + ", ".join(failing)
+        return OptimizationResult(values, design, self.exact_objective(ev, z), ev.feasible, success, status,
+                                  ev.requirements, active_names, smooth, iterations,
+                                  time.perf_counter() - t0, rounds, history, start, message)
+
+    def _exchange(self, ev, p, active, z):
+        """Add the frequencies where exact checks fail to spare slots; True if any was added."""
+        added = False
+        k, _c, f0, _zeta = self.physical(np.asarray(z, float))
+        scale_k = math.sqrt(float(np.mean(k)) / self._k_base)
+        f_ratio = float(np.ravel(f0)[0]) / self._f0_base
+
+        def put(kind, f_hz):
+            nonlocal added
+            start, n_fixed, n_total, _ = self._slots[kind]
+            for s in range(start + n_fixed, start + n_total):
+                if not active[s]:
+                    p[s], active[s] = f_hz, True
+                    added = True
+                    return
+
+        for r in ev.requirements:
+            if r.passed or not math.isfinite(r.freq_hz) or r.freq_hz <= 0:
+                continue
+            if r.name.startswith("isolation_"):
+                put("iso", r.freq_hz)
+            elif r.name.startswith("torque_deviation_"):
+                put("tq", r.freq_hz / f_ratio)
+            elif r.name.startswith("gain_margin_"):
+                put("gm", r.freq_hz / scale_k)
+        return added
+
+    def solve_multistart(self, starts=3, seed=0):
+        """Solve from the base design and from ``starts - 1`` random points in the bounds.
+
+        Returns
+        -------
+        best : OptimizationResult
+            The feasible result with the best exact objective, else the least infeasible.
+        results : list of OptimizationResult
+        """
+        lo, hi = self.bounds()
+        rng = np.random.default_rng(seed)
+        points = [self.scaled_start()] + [lo + rng.uniform(0.1, 0.9, len(lo)) * (hi - lo) for _ in range(starts - 1)]
+        results = [self.solve(z0, start=i) for i, z0 in enumerate(points)]
+        sign = -1.0 if self.objective_name == "max_min_gain_margin" else 1.0
+        feasible = [r for r in results if r.feasible]
+        if feasible:
+            best = min(feasible, key=lambda r: sign * r.objective)
+        else:
+            best = max(results, key=lambda r: min(q.slack for q in r.requirements if math.isfinite(q.slack)))
+        return best, results
