@@ -1,0 +1,54 @@
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from vipopt.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _study(tmp_path, body):
+    (tmp_path / "design.toml").write_text((ROOT / "studies" / "paper_design.toml").read_text())
+    p = tmp_path / "opt.toml"
+    p.write_text('[study]\nkind = "optimize"\ndesign = "design.toml"\n\n' + body)
+    return p
+
+
+def test_optimize_study_writes_optimum_convergence_and_summary(tmp_path):
+    body = ('[optimize]\nobjective = "min_array_damping"\nstarts = 1\n\n'
+            "[optimize.variables.array_damping_ratio]\nlower = 0.001\nupper = 0.05\n")
+    assert main(["run", str(_study(tmp_path, body)), "--results-dir", str(tmp_path / "r"), "--quiet"]) == 0
+    out = tmp_path / "r" / "opt"
+    for name in ("optimum.csv", "convergence.png", "summary.md", "requirements_comparison.csv", "optimum_design.toml",
+                 "run.json"):
+        assert (out / name).exists(), name
+    table = pd.read_csv(out / "optimum.csv")
+    assert bool(table.feasible.iloc[0]) and table.solver_status.iloc[0]
+    assert 0.012 < table.array_damping_ratio.iloc[0] < 0.018
+    run = json.loads((out / "run.json").read_text())
+    assert run["solver"]["starts"][0]["iterations"] > 0
+    # the optimum design file is itself a valid design that passes the check
+    assert main(["check", str(out / "optimum_design.toml")]) == 0
+
+
+@pytest.mark.parametrize("body,fragment", [
+    ('[optimize]\nobjective = "fastest"\n[optimize.variables.array_damping_ratio]\nlower = 0.001\nupper = 0.05\n',
+     "[optimize] objective: expected one of"),
+    ('[optimize]\n[optimize.variables.strut_colour]\nlower = 1.0\nupper = 2.0\n', "unknown design variable"),
+    ('[optimize]\n[optimize.variables.strut_stiffness_n_per_m]\nlower = 1e6\nupper = 1e5\n', "expected lower < upper"),
+    ('[optimize]\n[optimize.variables.strut_stiffness_n_per_m]\nlower = 1e4\nupper = 1e6\nstep = 2\n', "unknown key"),
+    ('[optimize]\nobjective = "min_array_fundamental"\n[optimize.variables.strut_stiffness_n_per_m]\nlower = 1e4\nupper = 1e6\n',
+     "needs the variable array_fundamental_hz"),
+    ('[optimize]\nstarts = 2\n', "expected at least one table"),
+])
+def test_bad_optimize_study_is_one_line_exit_2(tmp_path, body, fragment):
+    p = _study(tmp_path, body)
+    out = subprocess.run([sys.executable, "-m", "vipopt", "run", str(p), "--results-dir", str(tmp_path / "r")],
+                         capture_output=True, text=True)
+    assert out.returncode == 2, out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1 and fragment in out.stderr, out.stderr
+    assert "Traceback" not in out.stderr and not (tmp_path / "r").exists()
