@@ -375,14 +375,16 @@ def _summary(design, table1, comparison, thresholds, pp, sens, xy):
         "",
         f"- **z axis, cascade:** GM {cz.gain_margin_db:.2f} dB against the paper's 23.7 dB "
         f"({cz.gain_margin_db - 23.7:+.2f} dB). The z phase crossover is at {cz.phase_crossover_hz:.2f} Hz, by",
-        "  the theta_z isolator resonance, so the z gain margin is set by k, c, I_p,zz and I_b,zz, all",
-        "  printed in the paper.",
+        "  the theta_z isolator resonance, so the z gain margin is set by k, c, I_p,zz, I_b,zz and the",
+        "  joint-plane separation h (not printed; vipopt takes the cubic value), and by the PID's",
+        "  unfiltered derivative, which keeps |L| ~ K_d / (I w) up to that frequency.",
         f"- **Phase margins** differ from the paper's by {dpm.min():+.1f} to {dpm.max():+.1f} deg and "
         f"**bandwidths** by {dbw.min():+.1f} to {dbw.max():+.1f} %,",
-        "  over every axis and both plants. Both are set by the rigid-body PID loop near 0.4 Hz, where",
-        "  the two plants agree; an offset common to all axes points to a difference in the loop itself",
-        "  (for example a derivative filter or a bandwidth definition the paper does not state) rather",
-        "  than in the platform.",
+        "  over every axis and both plants. The phase margins are set near the rigid-body crossover",
+        "  (0.36-0.42 Hz), and the cascade's bandwidths sit closer to the paper's than the coupled",
+        "  plant's; the remaining offset, of the same sign on every axis, points to a difference in the",
+        "  loop itself (for example a derivative filter, or a bandwidth definition the paper does not",
+        "  state) rather than in the platform.",
         "- **x and y gain margins** are far below the paper's. They are set by the rocking modes near",
         "  7.3 Hz, whose torque transmissibility about the bus origin grows with the lever arm r_db",
         "  and with the payload's mass-centre height, both unstated. `table1_xy_sensitivity.csv`:",
@@ -508,8 +510,16 @@ def _coupled_comment(thresholds, gm_req):
         st = "at any damping searched" if r.stability_status == "holds_everywhere" else \
             f"from {100 * r.min_damping_for_stability:.4f} %"
         parts.append(f"{r.array_fundamental_hz:g} Hz: stable {st}")
-    return ("The coupled loop: " + "; ".join(parts) + ". Where it has a threshold at all (see feasibility_boundaries.csv) it lies well "
-            "below the paper's 0.1 %.")
+    gm_parts = []
+    for _, r in c.iterrows():
+        if r.gain_margin_status == "found":
+            gm_parts.append(f"{r.array_fundamental_hz:g} Hz: {100 * r.min_damping_for_gain_margin:.4f} %")
+    text = ("The coupled loop: " + "; ".join(parts) + ". Where it has a stability threshold at all "
+            "(see feasibility_boundaries.csv) it lies well below the paper's 0.1 %.")
+    if gm_parts:
+        text += (f" Its gain-margin threshold ({gm_req:g} dB) is " + "; ".join(gm_parts) + "; it is set by "
+                 "the x/y loops at the arrays' higher modes (see the coupled panel of Fig. 6), not by theta_z.")
+    return text
 
 
 def _register():

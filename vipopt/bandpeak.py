@@ -65,12 +65,59 @@ def _scaled_realisation(A, B, C):
 
 
 def _crossings(As, Bs, Cs, gamma, lo, hi):
-    n = As.shape[0]
     H = np.block([[As, Bs @ Bs.T / gamma], [-Cs.T @ Cs / gamma, -As.T]])
     ev = np.linalg.eigvals(H)
-    tol = 1e-6 * np.maximum(np.abs(ev), 1.0) + 1e-12 * np.linalg.norm(H, 1)
+    # relative to each eigenvalue: a lightly damped pole far below the scaling frequency has a
+    # small real part in absolute terms but is not on the axis
+    tol = 1e-6 * np.abs(ev) + 1e-13 * np.linalg.norm(H, 1)
     w = np.abs(ev[np.abs(ev.real) <= tol].imag)
     return np.sort(w[(w >= lo) & (w <= hi)])
+
+
+def _visible_undamped_poles(A, B, C, lo, hi):
+    """Undamped poles in [lo, hi] that the channel (B, C) actually sees (non-zero residue)."""
+    lam, V = np.linalg.eig(A)
+    und = [k for k, p in enumerate(lam) if abs(p) > 0 and abs(p.real) <= 1e-13 * abs(p) and lo <= abs(p.imag) <= hi]
+    if not und:
+        return []
+    W = np.linalg.solve(V, B.astype(complex))
+    CV = C @ V
+    res = np.array([np.linalg.norm(np.outer(CV[:, k], W[k, :])) for k in range(len(lam))])
+    scale = res.max() if res.size else 0.0
+    return [abs(lam[k].imag) for k in und if res[k] > 1e-9 * scale]
+
+
+def siso_zeros(A, b, c):
+    """Transmission zeros of c (sI - A)^-1 b (D = 0), for any relative degree r <= 4.
+
+    They are the eigenvalues of (E - b c A^(r-1) / (c A^(r-1) b)) A other than r at zero.
+    """
+    b = np.asarray(b, float).ravel()
+    v = np.asarray(c, float).ravel()
+    for _ in range(4):
+        s_ = float(v @ b)
+        if abs(s_) > 1e-10 * np.linalg.norm(v) * np.linalg.norm(b):
+            F = (np.eye(len(b)) - np.outer(b, v) / s_) @ A
+            return np.linalg.eigvals(F)
+        v = v @ A
+    return np.zeros(0, complex)
+
+
+def _golden(gain, a, b, sign, iterations=80):
+    g = (np.sqrt(5.0) - 1.0) / 2.0
+    c, d = b - g * (b - a), a + g * (b - a)
+    fc, fd = sign * gain(np.array([c]))[0], sign * gain(np.array([d]))[0]
+    for _ in range(iterations):
+        if fc >= fd:
+            b, d, fd = d, c, fc
+            c = b - g * (b - a)
+            fc = sign * gain(np.array([c]))[0]
+        else:
+            a, c, fc = c, d, fd
+            d = a + g * (b - a)
+            fd = sign * gain(np.array([d]))[0]
+    x = c if fc >= fd else d
+    return x, sign * max(fc, fd)
 
 
 def band_extremum(A, B, C, gain, omega_lo_rad_s, omega_hi_rad_s=np.inf, kind="max", rtol=1e-9,
@@ -97,10 +144,17 @@ def band_extremum(A, B, C, gain, omega_lo_rad_s, omega_hi_rad_s=np.inf, kind="ma
     """
     lo, hi = float(omega_lo_rad_s), float(omega_hi_rad_s)
     As, Bs, Cs, w0, poles = _scaled_realisation(A, B, C)
-    undamped = [p for p in poles if abs(p.real) <= 1e-13 * abs(p) and lo <= abs(p.imag) <= hi and abs(p) > 0]
-    if undamped and kind == "max":
-        w = abs(undamped[0].imag)
-        return BandExtremum(np.inf, w, np.inf, 0)
+    if kind == "max":
+        undamped = _visible_undamped_poles(A, B, C, lo, hi)
+        if undamped:
+            return BandExtremum(np.inf, undamped[0], np.inf, 0)
+    # poles the channel cannot see are still candidates, but never evaluated exactly on them
+    poles = np.array([p for p in poles if not (abs(p.real) <= 1e-13 * abs(p))] or [], complex)
+    if kind == "min" and B.shape[1] == 1 and C.shape[0] == 1:
+        # a minimum sits at an antiresonance: the channel's zeros join the anchors
+        zeros = siso_zeros(A, B, C)
+        zeros = zeros[np.isfinite(zeros) & (np.abs(zeros) > 0)]
+        poles = np.concatenate([poles, zeros])
     # Candidates: band edges, every pole's damped frequency with points a few half-power
     # widths either side, and a coarse logarithmic grid.
     cand = [lo] + ([hi] if np.isfinite(hi) else [])
@@ -115,6 +169,22 @@ def band_extremum(A, B, C, gain, omega_lo_rad_s, omega_hi_rad_s=np.inf, kind="ma
     k = int(np.argmax(g) if kind == "max" else np.argmin(g))
     best, w_best = float(g[k]), float(cand[k])
     sign = 1.0 if kind == "max" else -1.0
+
+    def polish(best, w_best):
+        # local search around the best point, over a few half-power widths of the nearest pole
+        if len(poles):
+            p = poles[np.argmin(np.abs(np.abs(poles.imag) - w_best))]
+            delta = max(3.0 * abs(p.real), 1e-9 * w_best)
+        else:
+            delta = 1e-3 * w_best
+        a_, b_ = max(lo, w_best - delta), min(hi, w_best + delta)
+        if b_ > a_:
+            x, fx = _golden(gain, a_, b_, sign)
+            if sign * (fx - best) > 0:
+                return float(fx), float(x)
+        return best, w_best
+
+    best, w_best = polish(best, w_best)
     it = 0
     while it < max_iter:
         it += 1
@@ -129,6 +199,18 @@ def band_extremum(A, B, C, gain, omega_lo_rad_s, omega_hi_rad_s=np.inf, kind="ma
         gm = gain(mids)
         k = int(np.argmax(gm) if kind == "max" else np.argmin(gm))
         if sign * (gm[k] - best) <= 0:
-            break
-        best, w_best = float(gm[k]), float(mids[k])
+            # No midpoint beats the level: either the crossings are spurious or the intervals
+            # above the level are too narrow for a midpoint. Search each interval locally.
+            improved = False
+            for a_, b_ in zip(edges[:-1], edges[1:]):
+                if not (np.isfinite(a_) and np.isfinite(b_)) or b_ <= a_:
+                    continue
+                x, fx = _golden(gain, a_, b_, sign)
+                if sign * (fx - best) > 0:
+                    best, w_best, improved = float(fx), float(x), True
+            if not improved:
+                break
+            best, w_best = polish(best, w_best)
+            continue
+        best, w_best = polish(float(gm[k]), float(mids[k]))
     return BandExtremum(best, w_best, best * (1.0 + sign * 2.0 * rtol), it)

@@ -133,3 +133,6 @@ def main(argv=None):
     except DesignError as exc:
         print(f"vipopt: error: {exc}", file=sys.stderr)
         return 2
+    except (ArithmeticError, __import__("numpy").linalg.LinAlgError) as exc:
+        print(f"vipopt: numerical failure: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 1

@@ -314,6 +314,7 @@ class _Field:
     kind: str  # number, vector3, matrix3, joints, per_strut, per_axis, per_mode, kinds, matrix3m, string, directions
     check: str = ""  # positive, nonnegative, spd, unit_interval, rotation
     optional: bool = False
+    maximum: float = math.inf
 
 
 _UNIT_SUFFIXES = (
@@ -347,8 +348,8 @@ _SCHEMA = {
         _Field("width_m", "number", "positive"),
         _Field("position_m", "vector3"),
         _Field("rotation", "matrix3", "rotation"),
-        _Field("frequencies_hz", "per_mode", "positive"),
-        _Field("damping_ratio", "per_mode_or_scalar", "nonnegative"),
+        _Field("frequencies_hz", "per_mode", "positive", maximum=1e3),
+        _Field("damping_ratio", "per_mode_or_scalar", "nonnegative", maximum=1.0),
         _Field("mode_kinds", "kinds", optional=True),
         _Field("modal_momentum_sqrt_kg", "matrix3m", optional=True),
         _Field("modal_angular_momentum_sqrt_kg_m", "matrix3m", optional=True),
@@ -360,10 +361,10 @@ _SCHEMA = {
         _Field("loop_model", "string"),
     ),
     "requirements": (
-        _Field("isolation_band_min_hz", "number", "positive"),
+        _Field("isolation_band_min_hz", "number", "positive", maximum=1e5),
         _Field("max_transmissibility", "number", "positive"),
         _Field("isolation_directions", "directions"),
-        _Field("torque_band_max_hz", "number", "positive"),
+        _Field("torque_band_max_hz", "number", "positive", maximum=1e3),
         _Field("max_torque_deviation", "number", "positive"),
         _Field("min_gain_margin_db", "number"),
     ),
@@ -495,7 +496,10 @@ class _Reader:
             out = tuple(value)
         else:  # pragma: no cover - schema error
             raise AssertionError(kind)
-        return self._apply_check(key, out, f.check) if f.check else out
+        out = self._apply_check(key, out, f.check) if f.check else out
+        if f.maximum < math.inf and np.any(np.asarray(out, float) > f.maximum):
+            self.fail(key, f"values at most {f.maximum:g}", out if np.ndim(out) == 0 else np.asarray(out).tolist())
+        return out
 
 
 def _fields(section):
@@ -606,9 +610,10 @@ def design_from_dict(data, source="<design>"):
     requirements = Requirements(**{name: r.get(f, getattr(base.requirements, name)) for name, f in fs.items()})
 
     design = Design(struts, payload, bus, tuple(arrays), controller, requirements)
-    from .structure import check_mass_matrix  # late import: structure depends on design
+    from .structure import check_mass_matrix, check_struts_constrain  # structure depends on design
 
     check_mass_matrix(design, source)
+    check_struts_constrain(design, source)
     return design
 
 

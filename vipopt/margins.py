@@ -99,7 +99,7 @@ class AxisMargins:
 # ----------------------------------------------------------------------------------------------
 
 def _imag_axis_eigs(ev, lo, hi):
-    tol = 1e-7 * np.maximum(np.abs(ev), 1.0)
+    tol = 1e-7 * np.abs(ev) + 1e-13
     w = np.abs(ev[np.abs(ev.real) <= tol].imag)
     return w[(w > lo) & (w < hi)]
 
@@ -326,13 +326,22 @@ class AttitudeLoop:
         e = np.asarray(active, float)
         return (np.diag(self.kp * e), np.diag(self.ki * e), np.diag(self.kd * e))
 
+    def _integrator_axes(self, active):
+        """Axes whose integral action is in the loop (closed and K_i > 0)."""
+        return [j for j in range(3) if active[j] and self.ki[j] != 0.0]
+
     def closed_loop_matrix(self, active=(1, 1, 1)):
-        """State matrix with the axes flagged in ``active`` closed; state [plant, int theta]."""
+        """State matrix with the axes flagged in ``active`` closed; state [plant, int theta_j].
+
+        An integrator state is kept only for a closed axis with K_i > 0: a state that nothing
+        feeds back would add an eigenvalue at exactly zero.
+        """
         Kp, Ki, Kd = self._gain_matrices(active)
         A, B = self.A_plant, self.B_plant
-        n = A.shape[0]
-        top = np.hstack([A - B @ (Kp @ self.C_theta + Kd @ self.C_rate), -B @ Ki])
-        bottom = np.hstack([self.C_theta, np.zeros((3, 3))])
+        ints = self._integrator_axes(active)
+        E = np.eye(3)[:, ints]  # selects the integrated axes
+        top = np.hstack([A - B @ (Kp @ self.C_theta + Kd @ self.C_rate), -B @ Ki @ E])
+        bottom = np.hstack([E.T @ self.C_theta, np.zeros((len(ints), len(ints)))])
         return np.vstack([top, bottom])
 
     def loop_realisation(self, axis):
@@ -340,21 +349,36 @@ class AttitudeLoop:
         i = AXES.index(axis) if isinstance(axis, str) else int(axis)
         active = np.ones(3)
         active[i] = 0.0
-        A = self.closed_loop_matrix(active)
-        n = self.A_plant.shape[0]
-        B = np.concatenate([self.B_plant[:, i], np.zeros(3)])[:, None]
-        C = np.zeros((1, n + 3))
+        # the loop's own integrator (axis i) is part of the loop transfer, so it is kept
+        Kp, Ki, Kd = self._gain_matrices(active)
+        A, Bp = self.A_plant, self.B_plant
+        n = A.shape[0]
+        ints = self._integrator_axes(active) + ([i] if self.ki[i] != 0.0 else [])
+        E = np.eye(3)[:, ints]
+        top = np.hstack([A - Bp @ (Kp @ self.C_theta + Kd @ self.C_rate), -Bp @ Ki @ E])
+        bottom = np.hstack([E.T @ self.C_theta, np.zeros((len(ints), len(ints)))])
+        A_i = np.vstack([top, bottom])
+        B = np.concatenate([Bp[:, i], np.zeros(len(ints))])[:, None]
+        C = np.zeros((1, n + len(ints)))
         C[0, :n] = self.kp[i] * self.C_theta[i] + self.kd[i] * self.C_rate[i]
-        C[0, n + i] = self.ki[i]
-        return A, B, C
+        if self.ki[i] != 0.0:
+            C[0, n + ints.index(i)] = self.ki[i]
+        return A_i, B, C
 
     def closed_loop_eigenvalues(self):
         """Eigenvalues of the closed loop with all three axes closed (1/s)."""
         return np.linalg.eigvals(self.closed_loop_matrix())
 
     def spectral_abscissa(self):
-        """Largest real part of the closed-loop eigenvalues (1/s); stable when negative."""
-        return float(self.closed_loop_eigenvalues().real.max())
+        """Largest real part of the closed-loop eigenvalues (1/s); stable when negative.
+
+        A value within rounding of zero (1e-9 of the largest eigenvalue magnitude), such as an
+        undamped mode that the loop cannot reach, is returned as exactly 0: marginal, not
+        asymptotically stable.
+        """
+        lam = self.closed_loop_eigenvalues()
+        a = float(lam.real.max())
+        return 0.0 if abs(a) <= 1e-9 * float(np.abs(lam).max()) else a
 
     def is_stable(self):
         """Closed-loop asymptotic stability with all three axes closed."""

@@ -161,7 +161,9 @@ def evaluate(design, model=None, loop_model=None):
     abscissa = loop.spectral_abscissa()
     for axis in AXES:
         mg = margins[axis]
-        results.append(RequirementResult(f"gain_margin_{axis}", mg.gain_margin_db, req.min_gain_margin_db,
+        # an unstable closed loop has no gain margin to speak of: its row fails with -inf
+        value = mg.gain_margin_db if abscissa < 0 else -math.inf
+        results.append(RequirementResult(f"gain_margin_{axis}", value, req.min_gain_margin_db,
                                          math.inf, "dB", mg.phase_crossover_hz))
     results.append(RequirementResult("closed_loop_spectral_abscissa", abscissa, -math.inf, 0.0, "1/s",
                                      strict=True))

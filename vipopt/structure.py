@@ -89,6 +89,23 @@ def check_mass_matrix(design, source=None):
             source, "[arrays] / [bus]")
 
 
+def check_struts_constrain(design, source=None):
+    """Refuse strut geometry that leaves the payload a mechanism relative to the bus.
+
+    With unit strut stiffness, the stiffness of the two rigid bodies must have exactly six zero
+    modes (the free-floating pair); more means some relative motion meets no strut.
+    """
+    K_unit, _ = strut_basis(design)
+    K12 = K_unit.sum(axis=0)[:12, :12]
+    eigs = np.linalg.eigvalsh(K12)
+    zero = int(np.sum(eigs <= 1e-9 * eigs.max())) if eigs.max() > 0 else 12
+    if zero != 6:
+        raise DesignError(
+            f"expected struts that fix the payload to the bus (6 zero modes of the pair), found {zero} zero "
+            "modes: the geometry is a mechanism (too few struts, parallel struts or coincident joint planes)",
+            source, "[struts]")
+
+
 def strut_basis(design):
     """Per-strut unit stiffness matrices G_i^T s_i s_i^T G_i and output rows.
 
