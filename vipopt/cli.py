@@ -22,6 +22,7 @@ examples:
   vipopt evaluate studies/paper_design.toml         requirement table and modes of a design
   vipopt evaluate studies/paper_design.toml --json  the same as one JSON object
   vipopt check studies/paper_design.toml            exit 0 if every requirement holds, else 1
+  vipopt certify studies/paper_design.toml          KYP proof of |G_ii| <= 0.1 for f >= 100 Hz
 """
 
 
@@ -96,10 +97,37 @@ def _cmd_check(args):
     return 0 if ev.feasible else 1
 
 
+def _setup_certify(p):
+    _setup_design(p)
+    p.add_argument("--direction", action="append", choices=("x", "y", "z", "rx", "ry", "rz"),
+                   help="certify only this direction (repeatable); default: the design's isolation directions")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def _cmd_certify(args):
+    from .certify import certify_design
+    from .design import load_design
+    from .report import _jsonable
+
+    design = load_design(args.design)
+    certs = certify_design(design, tuple(args.direction) if args.direction else None)
+    if args.json:
+        print(json.dumps(_jsonable({"certificates": [c.__dict__ for c in certs]}), indent=2, allow_nan=False))
+    else:
+        f_lo = design.requirements.isolation_band_min_hz
+        print(f"generalized KYP certificate of |G_ii(jw)| <= bound for all f >= {f_lo:g} Hz")
+        print(f"{'direction':<10} {'certified':>11} {'exact peak':>11} {'limit':>7}  {'time (s)':>8}  result")
+        for c in certs:
+            print(f"{c.direction:<10} {_fmt(c.certified_bound):>11} {_fmt(c.exact_peak):>11} {_fmt(c.limit):>7}  "
+                  f"{c.solve_time_s:8.2f}  {'proved' if c.proves_requirement else 'NOT proved'} ({c.status})")
+    return 0 if all(c.proves_requirement for c in certs) else 1
+
+
 COMMANDS = {
     "run": (_setup_run, _cmd_run, "run study files and write results/<study>/"),
     "evaluate": (_setup_evaluate, _cmd_evaluate, "evaluate one design file"),
     "check": (_setup_design, _cmd_check, "check a design against its requirements (exit 0/1/2)"),
+    "certify": (_setup_certify, _cmd_certify, "prove the isolation requirement over the whole band (KYP LMI)"),
 }
 
 

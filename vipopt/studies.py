@@ -397,3 +397,4 @@ register("paper_reproduction", _PAPER_OPTIONS, _run_paper, _validate_freq,
 
 from . import attitude_study  # noqa: E402,F401  (registers the attitude_loop kind)
 from . import optimize_study  # noqa: E402,F401  (registers the optimize kind)
+from . import montecarlo  # noqa: E402,F401  (registers the montecarlo kind)

@@ -1,0 +1,159 @@
+"""Designs per second for the full requirement set: vipopt batched against python-control.
+
+Run:  python benchmarks/bench_batch.py [--designs N] [--baseline M] [--out results/benchmarks]
+
+Both run in this process on the same random designs, one BLAS thread each (set before numpy
+is imported). The python-control way is: ``ss`` of the flexible realisation, then
+``frequency_response`` on a logarithmic grid (peaks above 100 Hz and the deviation below 2 Hz
+read off the grid), plus ``stability_margins`` of each axis's loop realisation and the
+closed-loop eigenvalues. Where the two disagree, the exact single-design path
+(:func:`vipopt.requirements.evaluate`) says which is right.
+"""
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("MKL_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import math  # noqa: E402
+import platform  # noqa: E402
+import time  # noqa: E402
+import warnings  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+
+def random_inputs(n, seed):
+    from vipopt.batch import BatchInputs
+
+    rng = np.random.default_rng(seed)
+    return BatchInputs(rng.uniform(5e4, 4e5, (n, 6)), rng.uniform(200, 3000, (n, 6)), rng.uniform(0.05, 3.0, n),
+                       10 ** rng.uniform(-4.5, -1.3, n))
+
+
+def python_control_way(design, grid_hz):
+    import control
+
+    from vipopt.margins import AttitudeLoop
+    from vipopt.structure import build_model
+
+    model = build_model(design)
+    A, B, C, D = model.flexible_state_space()
+    resp = control.frequency_response(control.ss(A, B, C, D), 2 * np.pi * grid_hz)
+    mag = np.abs(np.asarray(resp.fresp))  # (6, 6, n_freq)
+    diag = np.stack([mag[i, i] for i in range(6)])
+    iso = diag[:, grid_hz >= 100.0].max(axis=1)
+    tq = np.abs(diag[3:6, grid_hz <= 2.0] - 1).max(axis=1)
+    loop = AttitudeLoop(design, model)
+    gms = []
+    for axis in "xyz":
+        Al, Bl, Cl = loop.loop_realisation(axis)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            gm, pm, *_ = control.stability_margins(control.ss(Al, Bl, Cl, 0))
+        gms.append(20 * math.log10(gm) if gm > 0 else -math.inf)
+    stable = bool(np.linalg.eigvals(loop.closed_loop_matrix()).real.max() < 0)
+    return iso, tq, np.array(gms), stable
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--designs", type=int, default=2048, help="designs for vipopt batched (default 2048)")
+    parser.add_argument("--baseline", type=int, default=40, help="designs for python-control (default 40)")
+    parser.add_argument("--out", default="results/benchmarks", help="folder for the figures")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+
+    from vipopt.batch import evaluate_batch
+    from vipopt.design import paper_design
+    from vipopt.requirements import evaluate
+
+    base = paper_design()
+    inputs = random_inputs(args.designs, args.seed)
+    evaluate_batch(base, random_inputs(8, args.seed + 1))  # warm-up
+    t0 = time.perf_counter()
+    batch = evaluate_batch(base, inputs)
+    t_batch = time.perf_counter() - t0
+    rate_batch = args.designs / t_batch
+
+    grid = np.geomspace(1e-3, 1e4, 1000)
+    m = min(args.baseline, args.designs)
+    t0 = time.perf_counter()
+    base_results = [python_control_way(inputs.design(base, i), grid) for i in range(m)]
+    t_pc = time.perf_counter() - t0
+    rate_pc = m / t_pc
+
+    disagreements = []
+    for i, (iso, tq, gm, stable) in enumerate(base_results):
+        issues = []
+        if np.any(np.abs(iso - batch.isolation_peak[i]) > 1e-6 * batch.isolation_peak[i]):
+            issues.append("isolation_peak")
+        if np.any(np.abs(tq - batch.torque_deviation[i]) > 1e-3 * np.maximum(batch.torque_deviation[i], 1e-3)):
+            issues.append("torque_deviation")
+        finite = np.isfinite(gm) & np.isfinite(batch.gain_margin_db[i])
+        if np.any(np.abs(gm - batch.gain_margin_db[i])[finite] > 0.05) or np.any(np.isfinite(gm) != np.isfinite(batch.gain_margin_db[i])):
+            issues.append("gain_margin")
+        if stable != bool(batch.spectral_abscissa[i] < 0):
+            issues.append("stability")
+        if issues:
+            ev = evaluate(inputs.design(base, i))
+            exact_tq = np.array([ev.torque_deviations[k].deviation for k in ("rx", "ry", "rz")])
+            exact_gm = np.array([ev.margins[a].gain_margin_db for a in "xyz"])
+            disagreements.append({
+                "design": i, "quantities": issues,
+                "array_damping_ratio": float(inputs.array_damping_ratio[i]),
+                "torque_deviation": {"python_control": tq.tolist(), "vipopt_batch": batch.torque_deviation[i].tolist(),
+                                     "exact": exact_tq.tolist()},
+                "gain_margin_db": {"python_control": gm.tolist(), "vipopt_batch": batch.gain_margin_db[i].tolist(),
+                                   "exact": exact_gm.tolist()},
+                "vipopt_batch_equals_exact": bool(
+                    np.allclose(batch.torque_deviation[i], exact_tq, rtol=1e-6)
+                    and np.allclose(np.where(np.isfinite(exact_gm), batch.gain_margin_db[i], 0.0),
+                                    np.where(np.isfinite(exact_gm), exact_gm, 0.0), atol=1e-6)),
+            })
+    report = {
+        "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
+                    "python": platform.python_version(), "numpy": np.__version__, "blas_threads": 1},
+        "vipopt_batched": {"designs": args.designs, "wall_time_s": t_batch, "designs_per_s": rate_batch},
+        "python_control": {"designs": m, "wall_time_s": t_pc, "designs_per_s": rate_pc, "grid_points": len(grid)},
+        "speed_ratio": rate_batch / rate_pc,
+        "goal": {"designs_per_s": 1000, "ratio": 30},
+        "disagreements": disagreements,
+    }
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "bench_batch.json").write_text(json.dumps(report, indent=2, default=lambda v: None) + "\n")
+    lines = [
+        "# Benchmark: full requirement set, designs per second",
+        "",
+        f"Machine: {report['machine']['platform']}, Python {report['machine']['python']}, numpy "
+        f"{report['machine']['numpy']}, one BLAS thread. Command: `python benchmarks/bench_batch.py`.",
+        "",
+        "| path | designs | wall time (s) | designs/s |",
+        "|---|---|---|---|",
+        f"| vipopt batched (exact extrema and crossings) | {args.designs} | {t_batch:.2f} | {rate_batch:.1f} |",
+        f"| python-control (ss, frequency_response on {len(grid)} points, stability_margins) | {m} | {t_pc:.2f} | {rate_pc:.2f} |",
+        "",
+        f"Ratio: **{rate_batch / rate_pc:.1f}x** (goal: 30x and 1000 designs/s).",
+        "",
+        f"python-control disagreed with vipopt on {len(disagreements)} of {m} designs "
+        "(isolation peak beyond 1e-6 relative, torque deviation beyond 1e-3, gain margin beyond 0.05 dB, or",
+        "stability). By quantity: " + ", ".join(f"{q} {sum(q in d['quantities'] for d in disagreements)}"
+                                               for q in ("isolation_peak", "torque_deviation", "gain_margin", "stability")) + ".",
+        f"In {sum(d['vipopt_batch_equals_exact'] for d in disagreements)} of them vipopt's batched values equal the exact",
+        "single-design path (Hamiltonian level sets, eigenvalue crossing candidates), so python-control is the",
+        "one that is off: its grid starts the isolation band at the first point above 100 Hz and steps over",
+        "lightly damped resonances below 2 Hz, and `stability_margins` converts the 39-state loop to a",
+        "transfer function, whose coefficients lose the lightly damped modes.",
+        "",
+    ]
+    (out / "bench_batch.md").write_text("\n".join(lines))
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,185 @@
+"""Study kind ``montecarlo``: robustness of a design to parameter scatter.
+
+Samples, around the study's design:
+
+- the arrays' fundamental frequency and damping ratio (log-normal, relative sigma);
+- the bus inertia, I' = S I S with S = diag(exp(sigma n / 2)), which stays positive definite;
+- each strut's stiffness and damping (uniform within a relative tolerance, per strut).
+
+Every sample is evaluated with :func:`vipopt.batch.evaluate_batch` (the full requirement set),
+serially, on local processes, or on a dask.distributed cluster; the chunks are the same in every
+backend, so the results are identical. The study reports the probability of meeting each
+requirement and the worst case found.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+import pandas as pd
+
+from .batch import BatchInputs, evaluate_batch
+from .errors import DesignError
+from .plots import new_figure
+from .report import write_csv
+from .study import OptionSpec
+
+__all__ = ["sample_inputs", "run_montecarlo"]
+
+_OPTIONS = (
+    OptionSpec("samples", "int", 2000, "positive"),
+    OptionSpec("seed", "int", 0, "nonnegative"),
+    OptionSpec("array_frequency_rel_sigma", "number", 0.05, "nonnegative"),
+    OptionSpec("array_damping_rel_sigma", "number", 0.3, "nonnegative"),
+    OptionSpec("bus_inertia_rel_sigma", "number", 0.05, "nonnegative"),
+    OptionSpec("strut_stiffness_rel_tol", "number", 0.05, "unit_interval"),
+    OptionSpec("strut_damping_rel_tol", "number", 0.1, "unit_interval"),
+    OptionSpec("chunk", "int", 256, "positive"),
+    OptionSpec("backend", "string", "processes", choices=("serial", "processes", "dask")),
+    OptionSpec("workers", "int", 0, "nonnegative"),
+    OptionSpec("scheduler_address", "string", ""),
+)
+
+
+def _validate(o, source, section):
+    if o["backend"] == "dask" and not o["scheduler_address"]:
+        raise DesignError("expected a scheduler address (for example 'tcp://10.0.0.5:8786') with backend = 'dask', "
+                          "found none", source, f"[{section}] scheduler_address")
+
+
+def sample_inputs(design, n, seed=0, array_frequency_rel_sigma=0.05, array_damping_rel_sigma=0.3,
+                  bus_inertia_rel_sigma=0.05, strut_stiffness_rel_tol=0.05, strut_damping_rel_tol=0.1):
+    """Random BatchInputs around a design (see the module docstring)."""
+    rng = np.random.default_rng(seed)
+    N = design.struts.count
+    k = design.struts.stiffness_n_per_m * (1 + strut_stiffness_rel_tol * rng.uniform(-1, 1, (n, N)))
+    c = design.struts.damping_n_s_per_m * (1 + strut_damping_rel_tol * rng.uniform(-1, 1, (n, N)))
+    f0 = min(float(np.min(a.frequencies_hz)) for a in design.arrays) if design.arrays else 1.0
+    z0 = float(design.arrays[0].damping_ratio[0]) if design.arrays else 0.0
+    f = f0 * np.exp(array_frequency_rel_sigma * rng.standard_normal(n))
+    z = z0 * np.exp(array_damping_rel_sigma * rng.standard_normal(n))
+    S = np.exp(0.5 * bus_inertia_rel_sigma * rng.standard_normal((n, 3)))
+    inertia = S[:, :, None] * design.bus.inertia_kg_m2[None] * S[:, None, :]
+    return BatchInputs(k, c, f, np.minimum(z, 1.0), inertia)
+
+
+def _evaluate_chunk(base, chunk):
+    return evaluate_batch(base, chunk, chunk=len(chunk))
+
+
+def _split(inputs, size):
+    out = []
+    for start in range(0, len(inputs), size):
+        sl = slice(start, start + size)
+        out.append(BatchInputs(inputs.stiffness_n_per_m[sl], inputs.damping_n_s_per_m[sl],
+                               inputs.array_fundamental_hz[sl], inputs.array_damping_ratio[sl],
+                               inputs.bus_inertia_kg_m2[sl]))
+    return out
+
+
+def run_montecarlo(design, inputs, backend="serial", chunk=256, workers=0, scheduler_address="", quiet=True):
+    """Evaluate sampled inputs on a backend; returns a DataFrame, one row per sample."""
+    from tqdm import tqdm
+
+    chunks = _split(inputs, chunk)
+    if backend == "serial":
+        results = [_evaluate_chunk(design, ch) for ch in tqdm(chunks, desc="Monte Carlo", disable=quiet, leave=False)]
+    elif backend == "processes":
+        from concurrent.futures import ProcessPoolExecutor
+
+        n = workers or os.cpu_count() or 1
+        with ProcessPoolExecutor(max_workers=n) as pool:
+            results = list(tqdm(pool.map(_evaluate_chunk, [design] * len(chunks), chunks), total=len(chunks),
+                                desc="Monte Carlo", disable=quiet, leave=False))
+    else:
+        try:
+            from dask.distributed import Client
+        except ImportError:
+            raise DesignError("the dask backend needs the optional extra: pip install 'vipopt[dask]'") from None
+        client = Client(scheduler_address) if isinstance(scheduler_address, str) else scheduler_address
+        futures = client.map(_evaluate_chunk, [design] * len(chunks), chunks, pure=False)
+        results = client.gather(futures)
+    frames = []
+    for ch, res in zip(chunks, results):
+        f = res.frame()
+        for i in range(ch.stiffness_n_per_m.shape[1]):
+            f[f"strut_stiffness_n_per_m_{i + 1}"] = ch.stiffness_n_per_m[:, i]
+            f[f"strut_damping_n_s_per_m_{i + 1}"] = ch.damping_n_s_per_m[:, i]
+        f["array_fundamental_hz"] = ch.array_fundamental_hz
+        f["array_damping_ratio"] = ch.array_damping_ratio
+        for j, a in enumerate("xyz"):
+            f[f"bus_inertia_kg_m2_{a}{a}"] = ch.bus_inertia_kg_m2[:, j, j]
+        frames.append(f)
+    table = pd.concat(frames, ignore_index=True)
+    table.insert(0, "sample", np.arange(len(table)))
+    return table
+
+
+def _value_columns(req):
+    out = []
+    for d in req.isolation_directions:
+        out.append((f"isolation_{d}", f"isolation_peak_{d}", req.max_transmissibility, "max"))
+    for d in ("rx", "ry", "rz"):
+        out.append((f"torque_deviation_{d}", f"torque_deviation_{d}", req.max_torque_deviation, "max"))
+    for a in "xyz":
+        out.append((f"gain_margin_{a}", f"gain_margin_db_{a}", req.min_gain_margin_db, "min"))
+    out.append(("closed_loop_spectral_abscissa", "closed_loop_spectral_abscissa_per_s", 0.0, "max"))
+    return out
+
+
+def _run(study, out, quiet):
+    o = study.options
+    design = study.design
+    inputs = sample_inputs(design, o["samples"], o["seed"], o["array_frequency_rel_sigma"], o["array_damping_rel_sigma"],
+                           o["bus_inertia_rel_sigma"], o["strut_stiffness_rel_tol"], o["strut_damping_rel_tol"])
+    table = run_montecarlo(design, inputs, o["backend"], o["chunk"], o["workers"], o["scheduler_address"], quiet)
+    write_csv(table, out / "samples.csv")
+    rows = []
+    for name, col, limit, kind in _value_columns(design.requirements):
+        ok = table[f"pass_{name}"].to_numpy(bool)
+        vals = table[col].to_numpy(float)
+        k = int(np.nanargmax(vals) if kind == "max" else np.nanargmin(np.where(np.isnan(vals), np.inf, vals)))
+        rows.append({"requirement": name, "probability_met": ok.mean(), "limit": limit,
+                     "worst_value": vals[k], "worst_sample": int(table["sample"].iloc[k]),
+                     "median_value": float(np.nanmedian(vals))})
+    rows.append({"requirement": "all", "probability_met": table["feasible"].mean(), "limit": math.nan,
+                 "worst_value": math.nan, "worst_sample": -1, "median_value": math.nan})
+    prob = pd.DataFrame(rows)
+    write_csv(prob, out / "probabilities.csv")
+    req = design.requirements
+    fig, axes = new_figure(1, 3, figsize=(14, 4))
+    for ax, (col, limit, label) in zip(axes, (("isolation_peak_rz", req.max_transmissibility, "peak |G_rz| above 100 Hz"),
+                                              ("torque_deviation_rz", req.max_torque_deviation, "theta_z torque deviation below 2 Hz"),
+                                              ("gain_margin_db_y", req.min_gain_margin_db, "gain margin, y axis (dB)"))):
+        vals = table[col].to_numpy(float)
+        vals = vals[np.isfinite(vals)]
+        ax.hist(vals, bins=40, color="C0", alpha=0.8)
+        ax.axvline(limit, color="k", ls="--", label="limit")
+        ax.set_xlabel(label)
+        ax.set_ylabel("samples")
+        ax.legend()
+    fig.suptitle(f"{study.name}: {len(table)} samples, all requirements met in {100 * table['feasible'].mean():.1f} %")
+    fig.savefig(out / "montecarlo.png", dpi=130)
+    lines = [f"# Monte Carlo: {study.name}", "",
+             f"{len(table)} samples around `{study.design_path.name}` (seed {o['seed']}, backend {o['backend']}):",
+             f"array frequency sigma {o['array_frequency_rel_sigma']:g} and damping sigma {o['array_damping_rel_sigma']:g} "
+             f"(log-normal), bus inertia sigma {o['bus_inertia_rel_sigma']:g}, strut stiffness +-{o['strut_stiffness_rel_tol']:g}"
+             f" and damping +-{o['strut_damping_rel_tol']:g} (uniform, per strut). Every sample is evaluated with the",
+             "full requirement set (batched, exact extrema and crossings).", "",
+             "| requirement | probability met | limit | median | worst value | worst sample |", "|---|---|---|---|---|---|"]
+    for _, r in prob.iterrows():
+        lines.append(f"| {r.requirement} | {100 * r.probability_met:.2f} % | {r.limit:g} | {r.median_value:.4g} | "
+                     f"{r.worst_value:.4g} | {r.worst_sample} |")
+    (out / "summary.md").write_text("\n".join(lines) + "\n")
+    return {"samples": len(table), "probability_all_met": float(table["feasible"].mean())}
+
+
+def _register():
+    from .studies import register
+
+    register("montecarlo", _OPTIONS, _run, _validate, "robustness to parameter scatter (probabilities, worst case)")
+
+
+_register()
