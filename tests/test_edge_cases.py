@@ -88,7 +88,9 @@ def test_mechanisms_are_refused(change):
 def test_batch_matches_single_design_path_on_edge_designs():
     base = paper_design()
     designs = [base, base.with_arrays(damping_ratio=0.0), base.with_struts(damping_n_s_per_m=0.0),
-               base.with_arrays(damping_ratio=0.0005), base.with_arrays(fundamental_hz=0.02, damping_ratio=2e-4)]
+               base.with_arrays(damping_ratio=0.0005), base.with_arrays(fundamental_hz=0.02, damping_ratio=2e-4),
+               # arrays just above the torque band: its largest deviation sits just inside the edge
+               base.with_struts(2.4e5, 900.0).with_arrays(fundamental_hz=2.0025, damping_ratio=7e-5)]
     br = evaluate_batch(base, inputs_from_designs(base, designs))
     for i, d in enumerate(designs):
         ev = evaluate(d)

@@ -225,19 +225,33 @@ class _Modal:
         """1 / (jw - lambda_k), shape (N, nw, 2 nf)."""
         return 1.0 / (1j * w[:, :, None] - self.lam[:, None, :])
 
+    def modal_sum(self, w, res, block=32):
+        """sum_k res[:, k, :] / (jw - lambda_k) on a grid w (N, nw): shape (N, nw, r).
+
+        Computed in frequency blocks so that the Cauchy matrix stays small (memory traffic, not
+        arithmetic, dominates otherwise).
+        """
+        N, nw = w.shape
+        out = np.empty((N, nw, res.shape[2]), complex)
+        lam = self.lam[:, None, :]
+        for start in range(0, nw, block):
+            sl = slice(start, start + block)
+            out[:, sl] = (1.0 / (1j * w[:, sl, None] - lam)) @ res
+        return out
+
     def g_diag_all(self, w, C=None):
         """G_ii(jw) for all six channels on a grid, shape (N, nw, 6) (complex)."""
-        C = self.cauchy(w) if C is None else C
-        return C @ np.swapaxes(self.res_diag, 1, 2)
+        if C is not None:
+            return C @ np.swapaxes(self.res_diag, 1, 2)
+        return self.modal_sum(w, np.swapaxes(self.res_diag, 1, 2))
 
-    def plant_grid(self, w, C=None):
-        """P(jw) on a grid, shape (N, nw, 3, 3), from the Cauchy matrix."""
-        C = self.cauchy(w) if C is None else C
+    def plant_grid(self, w):
+        """P(jw) on a grid, shape (N, nw, 3, 3)."""
         N, nw = w.shape
         if self.loop_model == "coupled":
-            flex = (C @ self.res_plant_coupled.reshape(N, -1, 9)).reshape(N, nw, 3, 3)
+            flex = self.modal_sum(w, self.res_plant_coupled.reshape(N, -1, 9)).reshape(N, nw, 3, 3)
             return -self.rigid_gain[:, None] / (w[:, :, None, None] ** 2) + flex
-        G = (C @ self.res_rot.reshape(N, -1, 9)).reshape(N, nw, 3, 3)
+        G = self.modal_sum(w, self.res_rot.reshape(N, -1, 9)).reshape(N, nw, 3, 3)
         return -(self.Ib_inv[:, None] @ G) / (w[:, :, None, None] ** 2)
 
     def loop_from_plant(self, P, w, axis):
@@ -355,13 +369,16 @@ def _inv3(A):
 def _anchor_points(roots, offsets):
     """Frequencies |Im r| (1 + zeta o) around each root r, shape (N, n_roots * len(offsets)).
 
-    The relative offset zeta o is capped at +-0.5.
+    Offsets beyond +-0.5 relative are dropped (NaN; :func:`_grid` compacts them away), the
+    edges +-0.5 themselves kept.
     """
     mag = np.abs(roots)
     zeta = np.clip(np.where(mag > 0, -roots.real / np.maximum(mag, 1e-300), 1.0), 1e-9, 0.5)
     wd = np.abs(roots.imag)
-    rel = np.clip(zeta[:, :, None] * np.asarray(offsets)[None, None, :], -0.5, 0.5)
-    pts = wd[:, :, None] * (1.0 + rel)
+    rel = zeta[:, :, None] * np.asarray(offsets)[None, None, :]
+    rel = np.where(np.abs(rel) <= 0.5, rel, np.nan)
+    edges = np.broadcast_to(np.array([-0.5, 0.5]), rel.shape[:2] + (2,))
+    pts = wd[:, :, None] * (1.0 + np.concatenate([rel, edges], axis=2))
     return pts.reshape(len(roots), -1)
 
 
@@ -383,10 +400,19 @@ def _roots_in_band(roots, lo, hi, margin=2.0):
 
 
 def _grid(base_w, anchors, lo, hi):
+    """Sorted per-design grid of the base points and the anchors inside [lo, hi].
+
+    Rows are padded to a common length by repeating their last point (a repeated point adds no
+    sign change and no extremum).
+    """
     N = anchors.shape[0]
     w = np.concatenate([np.broadcast_to(base_w, (N, len(base_w))), anchors], axis=1)
-    w = np.clip(w, lo, hi)
-    return np.sort(w, axis=1)
+    w = np.where((w >= lo) & (w <= hi), w, np.nan)
+    w = np.sort(w, axis=1)  # NaN last
+    count = np.sum(~np.isnan(w), axis=1)
+    w = w[:, : max(int(count.max()), 1)]
+    last = w[np.arange(N), np.maximum(count - 1, 0)]
+    return np.where(np.isnan(w), last[:, None], w)
 
 
 def _golden_max(fun, a, b, sign=1.0, iterations=32):
@@ -408,16 +434,18 @@ def _golden_max(fun, a, b, sign=1.0, iterations=32):
 
 
 def _extrema_on_grid(w, g, fun_at, kind="max", top=3):
-    """Best of the grid and of refined interior local extrema, per row.
+    """Best of the grid and of refined local extrema, per row.
 
-    fun_at(rows, w_flat) evaluates the function at frequencies w_flat for design rows.
+    The ``top`` best interior local extrema are refined between their neighbours, and so is the
+    interval next to each band edge (an extremum just inside the edge can lie between the edge
+    and its neighbour). fun_at(rows, w_flat) evaluates at frequencies w_flat for design rows.
     """
     sign = 1.0 if kind == "max" else -1.0
     sg = sign * g
     N, nw = g.shape
     k_best = np.argmax(sg, axis=1)
-    best_val = g[np.arange(N), k_best]
-    best_w = w[np.arange(N), k_best]
+    best_val = g[np.arange(N), k_best].copy()
+    best_w = w[np.arange(N), k_best].copy()
     interior = np.zeros_like(sg, bool)
     interior[:, 1:-1] = (sg[:, 1:-1] >= sg[:, :-2]) & (sg[:, 1:-1] >= sg[:, 2:])
     masked = np.where(interior, sg, -np.inf)
@@ -426,12 +454,20 @@ def _extrema_on_grid(w, g, fun_at, kind="max", top=3):
     cols = order.ravel()
     valid = np.isfinite(masked[rows, cols])
     rows, cols = rows[valid], cols[valid]
+    a, b = w[rows, cols - 1], w[rows, cols + 1]
+    # the two edge intervals of every row (rows may end in repeated padding points)
+    ends = np.arange(N)
+    k_last = np.argmax(w == w[:, -1:], axis=1)
+    k_first = np.argmax(w > w[:, :1], axis=1)
+    rows = np.concatenate([rows, ends, ends])
+    a = np.concatenate([a, w[:, 0], w[ends, np.maximum(k_last - 1, 0)]])
+    b = np.concatenate([b, w[ends, k_first], w[:, -1]])
+    ok = b > a
+    rows, a, b = rows[ok], a[ok], b[ok]
     if len(rows):
-        a, b = w[rows, cols - 1], w[rows, cols + 1]
         x, fx = _golden_max(lambda ww: fun_at(rows, ww), a, b, sign)
-        better = sign * fx > sign * best_val[rows]
-        # several candidates per row: keep the best
-        for r, xv, fv in zip(rows[better], x[better], fx[better]):
+        improve = sign * fx > sign * best_val[rows]
+        for r, xv, fv in zip(rows[improve], x[improve], fx[improve]):
             if sign * fv > sign * best_val[r]:
                 best_val[r], best_w[r] = fv, xv
     return best_val, best_w
@@ -683,7 +719,7 @@ def _closed_loop_abscissa(md, realisation):
     return np.where(np.abs(a) <= 1e-9 * np.abs(lam).max(axis=1), 0.0, a)
 
 
-def evaluate_batch(base, inputs, chunk=512):
+def evaluate_batch(base, inputs, chunk=64):
     """Evaluate the requirement set of N designs at once.
 
     Parameters
