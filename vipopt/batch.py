@@ -321,7 +321,7 @@ class _Modal:
     def loop_gathered(self, g, w, axis):
         """L_i at scattered points w (m,) from :meth:`gather` data."""
         C = 1.0 / (1j * w[:, None] - g["lam"])
-        flex = np.einsum("mk,mkj->mj", C, g["res"]).reshape(-1, 3, 3)
+        flex = (C[:, None, :] @ g["res"]).reshape(-1, 3, 3)
         if self.loop_model == "coupled":
             P = -g["rigid"] / (w[:, None, None] ** 2) + flex
         else:
@@ -485,11 +485,15 @@ def _brackets(w, f, fun_rows):
     mid = f[:, 1:-1]
     left, right = f[:, :-2], f[:, 2:]
     bump = ((mid > left) & (mid > right) & (mid < 0)) | ((mid < left) & (mid < right) & (mid > 0))
+    # only bumps whose value is within ten times the local variation of zero can hide a pair:
+    # the grid resolves every resonance at its own width, so a refined extremum moves from the
+    # sampled one by less than the difference to its neighbours (a factor of ten to spare)
+    bump &= np.abs(mid) < 10.0 * np.maximum(np.abs(mid - left), np.abs(mid - right))
     rr, kk = np.nonzero(bump)
     kk = kk + 1
     if len(rr):
         sign = np.where(f[rr, kk] < 0, 1.0, -1.0)  # search towards zero
-        x, fx = _golden_max(lambda ww: sign * fun_rows(rr, ww), w[rr, kk - 1], w[rr, kk + 1], 1.0)
+        x, fx = _golden_max(lambda ww: sign * fun_rows(rr, ww), w[rr, kk - 1], w[rr, kk + 1], 1.0, iterations=24)
         fx = sign * fx
         hit = fx * f[rr, kk] < 0
         for a_, b_, fa_, fb_ in ((w[rr, kk - 1], x, f[rr, kk - 1], fx), (x, w[rr, kk + 1], fx, f[rr, kk + 1])):
