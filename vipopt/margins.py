@@ -301,10 +301,8 @@ class AttitudeLoop:
         w = np.atleast_1d(np.asarray(omega_rad_s, float))
         with np.errstate(divide="ignore", invalid="ignore"):
             if self.loop_model == "coupled":
-                fs = self._fs
-                jw = 1j * w[:, None, None]
-                Z = -(w[:, None, None] ** 2) * fs.Mf + jw * fs.Cf + fs.Kf
-                eta = np.linalg.solve(Z, np.broadcast_to(fs.Uf[:, 3:6], (len(w),) + fs.Uf[:, 3:6].shape))
+                # the flexible part is the modal response of the torque inputs
+                eta = self._fs.modal_response(w, slice(3, 6))
                 return -self._rigid_gain / (w[:, None, None] ** 2) + self._flex_out @ eta
             G = self._fs.response(w, inputs=slice(3, 6), outputs=slice(3, 6))
             return -(self._Ib_inv @ G) / (w[:, None, None] ** 2)

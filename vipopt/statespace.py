@@ -41,12 +41,44 @@ class FlexibleSystem:
     def response(self, omega_rad_s, inputs=slice(None), outputs=slice(None)):
         """G(jw) for the given angular frequencies (rad/s), shape (len(w), n_out, n_in)."""
         w = np.atleast_1d(np.asarray(omega_rad_s, float))
+        try:
+            return self._response(w, inputs, outputs)
+        except np.linalg.LinAlgError:
+            # a point exactly on an undamped mode: evaluate 1e-9 (relative) beside it, where the
+            # response is as large as that mode makes it (or finite, if the channel cannot see it)
+            out = []
+            for wi in w:
+                try:
+                    out.append(self._response(np.array([wi]), inputs, outputs))
+                except np.linalg.LinAlgError:
+                    out.append(self._response(np.array([wi * (1 + 1e-9)]), inputs, outputs))
+            return np.concatenate(out)
+
+    def _response(self, w, inputs, outputs):
+        jw = 1j * w[:, None, None]
+        eta = self._modal(w, inputs)
+        out = self.Kef[outputs] + jw * self.Cef[outputs]
+        return out @ eta
+
+    def _modal(self, w, inputs):
         jw = 1j * w[:, None, None]
         Z = -(w[:, None, None] ** 2) * self.Mf + jw * self.Cf + self.Kf
         rhs = np.broadcast_to(self.Uf[:, inputs], (len(w),) + self.Uf[:, inputs].shape)
-        eta = np.linalg.solve(Z, rhs)
-        out = self.Kef[outputs] + jw * self.Cef[outputs]
-        return out @ eta
+        return np.linalg.solve(Z, rhs)
+
+    def modal_response(self, omega_rad_s, inputs=slice(None)):
+        """Flexible modal coordinates eta(jw) for the given inputs, shape (len(w), n - 6, n_in)."""
+        w = np.atleast_1d(np.asarray(omega_rad_s, float))
+        try:
+            return self._modal(w, inputs)
+        except np.linalg.LinAlgError:
+            return np.concatenate([self._modal_nudged(np.array([wi]), inputs) for wi in w])
+
+    def _modal_nudged(self, w, inputs):
+        try:
+            return self._modal(w, inputs)
+        except np.linalg.LinAlgError:
+            return self._modal(w * (1 + 1e-9), inputs)
 
 
 def frequency_response(model, freq_hz, method="flexible"):
