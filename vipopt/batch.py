@@ -138,11 +138,6 @@ class BatchResult:
 # Assembly and modal decomposition
 # ----------------------------------------------------------------------------------------------
 
-def _skew(v):
-    x, y, z = v
-    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-
-
 class _Modal:
     """Stacked flexible realisations of N designs and their modal residues."""
 
@@ -219,11 +214,7 @@ class _Modal:
         self.ki = np.asarray(ctrl.integral_gain_n_m_per_rad_s, float)
         self.kd = np.asarray(ctrl.derivative_gain_n_m_s_per_rad, float)
 
-    # responses at per-design frequencies w (N, nw) or scattered (idx, w)
-
-    def cauchy(self, w):
-        """1 / (jw - lambda_k), shape (N, nw, 2 nf)."""
-        return 1.0 / (1j * w[:, :, None] - self.lam[:, None, :])
+    # responses on per-design grids w (N, nw), or at scattered points of chosen designs
 
     def modal_sum(self, w, res, block=32):
         """sum_k res[:, k, :] / (jw - lambda_k) on a grid w (N, nw): shape (N, nw, r).
@@ -239,10 +230,8 @@ class _Modal:
             out[:, sl] = (1.0 / (1j * w[:, sl, None] - lam)) @ res
         return out
 
-    def g_diag_all(self, w, C=None):
+    def g_diag_all(self, w):
         """G_ii(jw) for all six channels on a grid, shape (N, nw, 6) (complex)."""
-        if C is not None:
-            return C @ np.swapaxes(self.res_diag, 1, 2)
         return self.modal_sum(w, np.swapaxes(self.res_diag, 1, 2))
 
     def plant_grid(self, w):
@@ -266,14 +255,6 @@ class _Modal:
         inv = _inv3(A)
         return k[axis] * np.einsum("...j,...j->...", inv[..., axis, :], P[..., :, axis])
 
-    def g_diag(self, w, channel, idx=None):
-        """|G_ii| for channel i at frequencies w; w is (N, nw), or (m,) with design indices idx."""
-        lam = self.lam if idx is None else self.lam[idx]
-        r = self.res_diag[:, channel, :] if idx is None else self.res_diag[idx, channel, :]
-        if idx is None:
-            return np.abs(np.einsum("nk,nwk->nw", r, 1.0 / (1j * w[:, :, None] - lam[:, None, :])))
-        return np.abs(np.einsum("mk,mk->m", r, 1.0 / (1j * w[:, None] - lam)))
-
     def channel_evaluator(self, channel):
         """fun(rows, w) -> |G_ii(jw)| at scattered points, gathering the modal data once."""
         cache = {}
@@ -287,25 +268,6 @@ class _Modal:
             return np.abs(np.einsum("mk,mk->m", r, 1.0 / (1j * w[:, None] - lam)))
 
         return fun
-
-    def plant(self, w, idx=None):
-        """P(jw), (N, nw, 3, 3), or (m, 3, 3) with design indices idx."""
-        lam = self.lam if idx is None else self.lam[idx]
-        if self.loop_model == "coupled":
-            res = self.res_plant_coupled if idx is None else self.res_plant_coupled[idx]
-            rigid = self.rigid_gain if idx is None else self.rigid_gain[idx]
-            if idx is None:
-                flex = np.einsum("nkab,nwk->nwab", res, 1.0 / (1j * w[:, :, None] - lam[:, None, :]))
-                return -rigid[:, None] / (w[:, :, None, None] ** 2) + flex
-            flex = np.einsum("mkab,mk->mab", res, 1.0 / (1j * w[:, None] - lam))
-            return -rigid / (w[:, None, None] ** 2) + flex
-        res = self.res_rot if idx is None else self.res_rot[idx]
-        Ibi = self.Ib_inv if idx is None else self.Ib_inv[idx]
-        if idx is None:
-            G = np.einsum("nkab,nwk->nwab", res, 1.0 / (1j * w[:, :, None] - lam[:, None, :]))
-            return -(Ibi[:, None] @ G) / (w[:, :, None, None] ** 2)
-        G = np.einsum("mkab,mk->mab", res, 1.0 / (1j * w[:, None] - lam))
-        return -(Ibi @ G) / (w[:, None, None] ** 2)
 
     def gather(self, rows):
         """Per-point copies of the modal data for scattered evaluation at design rows."""
@@ -343,11 +305,6 @@ class _Modal:
         T = _inv3(A) @ P
         kt = k * np.diagonal(T, axis1=-2, axis2=-1)
         return kt / (1.0 - kt)
-
-    def loop(self, w, axis, idx=None):
-        """L_i(jw), loop-at-a-time; shapes as :meth:`plant` without the 3 x 3."""
-        return self.loop_from_plant(self.plant(w, idx), w, axis)
-
 
 def _inv3(A):
     a, b, c = A[..., 0, 0], A[..., 0, 1], A[..., 0, 2]

@@ -123,11 +123,10 @@ def certify_band(A, B, C, omega_h_rad_s, scale=1.0, solver=None):
     # verification below (which needs a negative definite leading block) succeeds
     delta = 1e-6
     prob = cp.Problem(cp.Minimize(t), [0.5 * (F + F.T) << -delta * np.eye(n + 1), Q >> delta * np.eye(n)])
-    kwargs = {}
     if solver is None and "CLARABEL" in cp.installed_solvers():
         solver = "CLARABEL"
     try:
-        prob.solve(solver=solver, **kwargs)
+        prob.solve(solver=solver)
     except cp.error.SolverError as exc:
         return math.inf, f"solver error: {exc}"
     if P.value is None or Q.value is None:

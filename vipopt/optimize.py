@@ -89,9 +89,9 @@ class DesignVariable:
             return np.log10(value)
         return (value - self.lower) / (self.upper - self.lower)
 
-    def from_scaled(self, z, lib=np):
+    def from_scaled(self, z):
         if self.scale == "log":
-            return 10.0 ** z if lib is np else 10.0 ** z
+            return 10.0 ** z
         return self.lower + z * (self.upper - self.lower)
 
     def scaled_bounds(self):
@@ -344,7 +344,7 @@ class CoDesignProblem:
             if name not in layout:
                 return default
             v, sl = layout[name]
-            val = v.from_scaled(z[sl], lib)
+            val = v.from_scaled(z[sl])
             return val
 
         k = get("strut_stiffness_n_per_m", None)
@@ -427,7 +427,6 @@ class CoDesignProblem:
         tau2 = req.max_transmissibility ** 2
         eps = req.max_torque_deviation
         gm_level = 10 ** (-req.min_gain_margin_db / 20)
-        t_epi = None
         extra = 0
         if self.objective_name in ("min_isolation_peak", "max_min_gain_margin"):
             extra = 1

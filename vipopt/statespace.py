@@ -16,8 +16,6 @@ error and the tests check that:
 
 import numpy as np
 
-from .design import DIRECTIONS
-
 __all__ = ["frequency_response", "FlexibleSystem"]
 
 
@@ -112,8 +110,3 @@ def frequency_response(model, freq_hz, method="flexible"):
         X = np.linalg.solve(Z, np.broadcast_to(B, (len(w),) + B.shape))
         return Cz @ X + D
     raise ValueError(f"method: expected one of 'flexible', 'direct', 'statespace', found {method!r}")
-
-
-def direction_index(direction):
-    """Index 0..5 of a direction name x, y, z, rx, ry, rz."""
-    return DIRECTIONS.index(direction)
