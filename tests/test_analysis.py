@@ -1,5 +1,4 @@
 import numpy as np
-import pytest
 from numpy.testing import assert_allclose
 
 from vipopt.analysis import corner_frequencies, isolation_peaks, modal_frequencies, torque_deviations

@@ -1,7 +1,6 @@
 import math
 
 import numpy as np
-import pytest
 from numpy.testing import assert_allclose
 
 from vipopt.arrays import array_modal_matrices, cantilever_beta, cantilever_mode_shape, cantilever_sigma

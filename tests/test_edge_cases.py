@@ -13,7 +13,7 @@ from vipopt.design import paper_design
 from vipopt.errors import DesignError
 from vipopt.margins import AttitudeLoop
 from vipopt.requirements import evaluate
-from vipopt.statespace import FlexibleSystem, frequency_response
+from vipopt.statespace import FlexibleSystem
 from vipopt.structure import build_model, check_struts_constrain
 
 

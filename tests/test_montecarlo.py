@@ -44,7 +44,8 @@ def test_montecarlo_study_writes_probabilities(tmp_path):
     p.write_text('[study]\nkind = "montecarlo"\ndesign = "design.toml"\n\n[montecarlo]\nsamples = 24\nbackend = "serial"\n')
     assert main(["run", str(p), "--results-dir", str(tmp_path / "r"), "--quiet"]) == 0
     prob = pd.read_csv(tmp_path / "r" / "mc" / "probabilities.csv")
-    assert set(prob.requirement) >= {"isolation_rz", "torque_deviation_rz", "gain_margin_y", "all"}
+    assert set(prob.requirement) >= {"isolation_rz", "torque_deviation_rz", "gain_margin_y"}
     assert prob.probability_met.between(0, 1).all()
+    assert not prob.isna().any().any()
     samples = pd.read_csv(tmp_path / "r" / "mc" / "samples.csv")
     assert len(samples) == 24 and "array_damping_ratio" in samples

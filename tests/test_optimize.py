@@ -1,5 +1,4 @@
 import dataclasses
-import math
 
 import casadi as ca
 import numpy as np
@@ -131,3 +130,16 @@ def test_no_returned_feasible_design_fails_the_exact_checks(problem):
     for r in results:
         assert r.feasible == evaluate(r.design).feasible
     assert best.feasible
+
+
+def test_maximise_the_smallest_gain_margin():
+    # one variable, strut damping: the exact smallest gain margin at the optimum is at least
+    # the paper design's, and the solver's smooth value matches the exact one within the
+    # sampling of the gain-margin band
+    prob = CoDesignProblem(paper_design(), [DesignVariable("strut_damping_n_s_per_m", 200.0, 3000.0)],
+                           objective="max_min_gain_margin")
+    res = prob.solve()
+    paper_gm = min(m.gain_margin_db for m in evaluate(paper_design()).margins.values())
+    assert res.status and res.iterations > 0
+    assert res.objective >= paper_gm - 1e-6
+    assert res.feasible == evaluate(res.design).feasible

@@ -438,7 +438,7 @@ def _summary(design, table1, comparison, thresholds, pp, sens, xy):
     if len(row):
         r = row.iloc[0]
         lines += [
-            f"Paper (Fig. 6, theta_z): unstable below 0.1 %, satisfactory above 0.15 %. Cascade at 1.02 Hz:",
+            "Paper (Fig. 6, theta_z): unstable below 0.1 %, satisfactory above 0.15 %. Cascade at 1.02 Hz:",
             f"unstable below {_fmt(100 * r.min_damping_for_stability, '.3f')} %, gain margin >= {gm_req:g} dB from "
             f"{_fmt(100 * r.min_damping_for_gain_margin, '.3f')} %.",
             "",

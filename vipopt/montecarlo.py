@@ -14,7 +14,6 @@ requirement and the worst case found.
 
 from __future__ import annotations
 
-import math
 import os
 
 import numpy as np
@@ -144,8 +143,6 @@ def _run(study, out, quiet):
         rows.append({"requirement": name, "probability_met": ok.mean(), "limit": limit,
                      "worst_value": vals[k], "worst_sample": int(table["sample"].iloc[k]),
                      "median_value": float(np.nanmedian(vals))})
-    rows.append({"requirement": "all", "probability_met": table["feasible"].mean(), "limit": math.nan,
-                 "worst_value": math.nan, "worst_sample": -1, "median_value": math.nan})
     prob = pd.DataFrame(rows)
     write_csv(prob, out / "probabilities.csv")
     req = design.requirements
@@ -172,6 +169,7 @@ def _run(study, out, quiet):
     for _, r in prob.iterrows():
         lines.append(f"| {r.requirement} | {100 * r.probability_met:.2f} % | {r.limit:g} | {r.median_value:.4g} | "
                      f"{r.worst_value:.4g} | {r.worst_sample} |")
+    lines += ["", f"All requirements together: met in {100 * table['feasible'].mean():.2f} % of the samples."]
     (out / "summary.md").write_text("\n".join(lines) + "\n")
     return {"samples": len(table), "probability_all_met": float(table["feasible"].mean())}
 

@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 
 from .analysis import corner_frequencies, isolation_peaks, response_grid_hz, torque_deviations
-from .design import DIRECTIONS, design_to_toml
+from .design import DIRECTIONS
 from .plots import new_figure, plot_transmissibility
 from .report import write_csv, write_json
 from .requirements import evaluate

@@ -31,7 +31,7 @@ from .design import load_design
 from .errors import DesignError
 from .report import git_commit, results_directory, write_json
 
-__all__ = ["Study", "load_study", "run_study", "KINDS", "OptionSpec"]
+__all__ = ["Study", "load_study", "run_study", "OptionSpec", "read_options", "require_increasing"]
 
 
 @dataclass(frozen=True)
