@@ -48,3 +48,25 @@ def test_batch_frame_has_unit_suffixed_columns(batch):
     frame = br.frame()
     assert len(frame) == len(inputs)
     assert "gain_margin_db_z" in frame and "bandwidth_hz_x" in frame and "feasible" in frame
+
+
+def test_results_do_not_depend_on_the_other_designs_in_a_chunk():
+    # each design's grid is its own; a design evaluated alone and among 63 others must agree
+    # (this once failed: repeated padding points took the place of a real local maximum)
+    base = paper_design()
+    rng = np.random.default_rng(3)
+    M, N = 1024, 64  # draw as the validation run that found the bug did, keep the first 64
+    draws = (rng.uniform(5e4, 4e5, (M, 6)), rng.uniform(200, 3000, (M, 6)), rng.uniform(0.05, 3.0, M),
+             10 ** rng.uniform(-4.5, -1.3, M))
+    inputs = BatchInputs(*(x[:N] for x in draws))
+    together = evaluate_batch(base, inputs, chunk=N)
+    for i in (0, 17, 40):
+        alone = evaluate_batch(base, BatchInputs(inputs.stiffness_n_per_m[i:i + 1], inputs.damping_n_s_per_m[i:i + 1],
+                                                 inputs.array_fundamental_hz[i:i + 1],
+                                                 inputs.array_damping_ratio[i:i + 1]))
+        assert_allclose(together.torque_deviation[i], alone.torque_deviation[0], rtol=1e-9)
+        assert_allclose(together.isolation_peak[i], alone.isolation_peak[0], rtol=1e-9)
+        assert_allclose(together.phase_margin_deg[i], alone.phase_margin_deg[0], atol=1e-7)
+        g1, g2 = together.gain_margin_db[i], alone.gain_margin_db[0]
+        assert np.array_equal(np.isinf(g1), np.isinf(g2))
+        assert_allclose(g1[np.isfinite(g1)], g2[np.isfinite(g2)], atol=1e-7)

@@ -404,7 +404,9 @@ def _extrema_on_grid(w, g, fun_at, kind="max", top=3):
     best_val = g[np.arange(N), k_best].copy()
     best_w = w[np.arange(N), k_best].copy()
     interior = np.zeros_like(sg, bool)
-    interior[:, 1:-1] = (sg[:, 1:-1] >= sg[:, :-2]) & (sg[:, 1:-1] >= sg[:, 2:])
+    # strictly above the left neighbour: a run of repeated points (coinciding anchors, padding)
+    # counts once
+    interior[:, 1:-1] = (sg[:, 1:-1] > sg[:, :-2]) & (sg[:, 1:-1] >= sg[:, 2:])
     masked = np.where(interior, sg, -np.inf)
     order = np.argsort(-masked, axis=1)[:, :top]
     rows = np.repeat(np.arange(N), order.shape[1])
@@ -550,7 +552,7 @@ def _torque(md, f_hi_hz):
     return dev, fdev
 
 
-def _margins(md, plant, points=120):
+def _margins(md, plant, points=80):
     N = md.N
     lo, hi = TWO_PI * 0.02, TWO_PI * 300.0
     # anchors at the plant's poles and at the zeros of every axis's channel: crossings of a
