@@ -26,7 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .design import AXES, DIRECTIONS
-from .structure import parametric_structure, rigid_body_modes
+from .margins import closed_loop_matrix, plant_realisation
+from .structure import first_order, parametric_structure, rigid_body_modes
 
 __all__ = ["BatchInputs", "BatchResult", "evaluate_batch", "inputs_from_designs"]
 
@@ -168,16 +169,8 @@ class _Modal:
         Qfull, _ = np.linalg.qr(MPhi, mode="complete")
         Q = Qfull[:, :, 6:]
         Qt = np.swapaxes(Q, 1, 2)
-        Mf, Kf, Cf = Qt @ M @ Q, Qt @ K @ Q, Qt @ C @ Q
-        Uf = Qt @ ps.U
         nf = n - 6
-        Mfi = np.linalg.inv(Mf)
-        A = np.zeros((N, 2 * nf, 2 * nf))
-        A[:, :nf, nf:] = np.eye(nf)
-        A[:, nf:, :nf] = -Mfi @ Kf
-        A[:, nf:, nf:] = -Mfi @ Cf
-        B = np.zeros((N, 2 * nf, 6))
-        B[:, nf:, :] = Mfi @ Uf
+        A, B = first_order(Qt @ M @ Q, Qt @ C @ Q, Qt @ K @ Q, Qt @ ps.U)
         Cz = np.concatenate([K_e @ Q, C_e @ Q], axis=2)
         C_theta = np.concatenate([Q[:, 9:12, :], np.zeros((N, 3, nf))], axis=2)
         lam, V = np.linalg.eig(A)
@@ -622,37 +615,8 @@ def _margins(md, plant, points=80):
 
 
 def _plant_realisation(md):
-    """Stacked plant (A, B, C_theta, C_rate) from commanded torque to bus attitude and rate."""
-    N = md.N
-    if md.loop_model == "coupled":
-        # the translational rigid modes are removed: torque cannot move them, theta_b cannot see them
-        Phi_t = md.Phi[:, 0:3]
-        Qfull, _ = np.linalg.qr(md.M @ Phi_t, mode="complete")
-        W = Qfull[:, :, 3:]
-        Wt = np.swapaxes(W, 1, 2)
-        Mw, Cw, Kw = Wt @ md.M @ W, Wt @ md.C @ W, Wt @ md.K @ W
-        nw = W.shape[2]
-        Mwi = np.linalg.inv(Mw)
-        A = np.zeros((N, 2 * nw, 2 * nw))
-        A[:, :nw, nw:] = np.eye(nw)
-        A[:, nw:, :nw] = -Mwi @ Kw
-        A[:, nw:, nw:] = -Mwi @ Cw
-        B = np.zeros((N, 2 * nw, 3))
-        B[:, nw:, :] = Mwi @ Wt @ md.U[:, 3:6]
-        Cth = np.concatenate([W[:, 9:12, :], np.zeros((N, 3, nw))], axis=2)
-        Crt = np.concatenate([np.zeros((N, 3, nw)), W[:, 9:12, :]], axis=2)
-    else:
-        nf2 = md.A.shape[1]
-        A = np.zeros((N, nf2 + 6, nf2 + 6))
-        A[:, :nf2, :nf2] = md.A
-        A[:, nf2:nf2 + 3, nf2 + 3:] = np.eye(3)
-        A[:, nf2 + 3:, :nf2] = md.Ib_inv @ md.Cz[:, 3:6, :]
-        B = np.concatenate([md.B[:, :, 3:6], np.zeros((N, 6, 3))], axis=1)
-        Cth = np.zeros((N, 3, nf2 + 6))
-        Cth[:, :, nf2:nf2 + 3] = np.eye(3)
-        Crt = np.zeros((N, 3, nf2 + 6))
-        Crt[:, :, nf2 + 3:] = np.eye(3)
-    return A, B, Cth, Crt
+    """Stacked plant (A, B, C_theta, C_rate): :func:`vipopt.margins.plant_realisation`."""
+    return plant_realisation(md.loop_model, md.M, md.C, md.K, md.U, md.Phi, md.A, md.B, md.Cz)
 
 
 def _plant_zeros(realisation, axis):
@@ -662,22 +626,9 @@ def _plant_zeros(realisation, axis):
 
 
 def _closed_loop_abscissa(md, realisation):
-    """Spectral abscissa with all axes closed; within 1e-9 of the spectral radius it is 0.
-
-    As in :meth:`vipopt.margins.AttitudeLoop.closed_loop_matrix`, an integrator state is kept
-    only for axes with K_i > 0.
-    """
-    N = md.N
-    ints = [j for j in range(3) if md.ki[j] != 0.0]
-    E = np.eye(3)[:, ints]
-    Kp, Ki, Kd = np.diag(md.kp), np.diag(md.ki), np.diag(md.kd)
-    A, B, Cth, Crt = realisation
-    n, m = A.shape[1], len(ints)
-    Acl = np.zeros((N, n + m, n + m))
-    Acl[:, :n, :n] = A - B @ (Kp @ Cth + Kd @ Crt)
-    Acl[:, :n, n:] = -B @ Ki @ E
-    Acl[:, n:, :n] = E.T @ Cth
-    lam = np.linalg.eigvals(Acl)
+    """Spectral abscissa with all axes closed; within 1e-9 of the spectral radius it is 0
+    (as :meth:`vipopt.margins.AttitudeLoop.spectral_abscissa`)."""
+    lam = np.linalg.eigvals(closed_loop_matrix(*realisation, md.kp, md.ki, md.kd))
     a = lam.real.max(axis=1)
     return np.where(np.abs(a) <= 1e-9 * np.abs(lam).max(axis=1), 0.0, a)
 

@@ -42,9 +42,10 @@ from scipy.optimize import brentq
 
 from .design import AXES
 from .statespace import FlexibleSystem
-from .structure import build_model
+from .structure import build_model, first_order
 
-__all__ = ["AttitudeLoop", "AxisMargins", "loop_margins", "pid_response"]
+__all__ = ["AttitudeLoop", "AxisMargins", "loop_margins", "pid_response", "plant_realisation",
+           "closed_loop_matrix"]
 
 TWO_PI = 2.0 * np.pi
 
@@ -237,6 +238,71 @@ def loop_margins(loop, realisation=None, omega_min_rad_s=1e-5, omega_max_rad_s=N
 # The attitude loop of a design
 # ----------------------------------------------------------------------------------------------
 
+def plant_realisation(loop_model, M, C, K, U, rigid_modes, A_f, B_f, C_f):
+    """Stacked plant realisations from commanded torque to bus attitude and rate.
+
+    Parameters
+    ----------
+    loop_model : {"coupled", "cascade"}
+    M, C, K : ndarray, shape (N, n, n)
+    U : ndarray, shape (n, 6)
+    rigid_modes : ndarray, shape (n, 6)
+    A_f, B_f, C_f : ndarray, stacked flexible realisations (structure.flexible_state_space)
+
+    Returns
+    -------
+    A, B, C_theta, C_rate : ndarray, each with a leading axis of N
+
+    Notes
+    -----
+    ``"coupled"``: the full model with the three translational rigid modes removed (a torque
+    cannot move them, theta_b cannot see them, and they would make A defective); the basis of the
+    rest comes from a complete QR of M Phi_t. ``"cascade"``: [flexible states, theta, rate] with
+    theta'' = I_b^-1 (transmitted torque).
+    """
+    N = M.shape[0]
+    if loop_model == "coupled":
+        Qfull, _ = np.linalg.qr(M @ rigid_modes[:, 0:3], mode="complete")
+        W = Qfull[:, :, 3:]
+        Wt = np.swapaxes(W, 1, 2)
+        A, B = first_order(Wt @ M @ W, Wt @ C @ W, Wt @ K @ W, Wt @ U[:, 3:6])
+        nw = W.shape[2]
+        C_theta = np.concatenate([W[:, 9:12, :], np.zeros((N, 3, nw))], axis=2)
+        C_rate = np.concatenate([np.zeros((N, 3, nw)), W[:, 9:12, :]], axis=2)
+        return A, B, C_theta, C_rate
+    nf2 = A_f.shape[1]
+    Ib_inv = np.linalg.inv(M[:, 9:12, 9:12])
+    A = np.zeros((N, nf2 + 6, nf2 + 6))
+    A[:, :nf2, :nf2] = A_f
+    A[:, nf2:nf2 + 3, nf2 + 3:] = np.eye(3)
+    A[:, nf2 + 3:, :nf2] = Ib_inv @ C_f[:, 3:6, :]
+    B = np.concatenate([B_f[:, :, 3:6], np.zeros((N, 6, 3))], axis=1)
+    C_theta = np.zeros((N, 3, nf2 + 6))
+    C_theta[:, :, nf2:nf2 + 3] = np.eye(3)
+    C_rate = np.zeros((N, 3, nf2 + 6))
+    C_rate[:, :, nf2 + 3:] = np.eye(3)
+    return A, B, C_theta, C_rate
+
+
+def closed_loop_matrix(A, B, C_theta, C_rate, kp, ki, kd, active=(1, 1, 1)):
+    """Stacked closed-loop state matrices with the axes flagged in ``active`` closed.
+
+    State [plant, int theta_j]. An integrator state is kept only for a closed axis with
+    K_i > 0: a state that nothing feeds back would add an eigenvalue at exactly zero.
+    """
+    e = np.asarray(active, float)
+    Kp, Ki, Kd = np.diag(kp * e), np.diag(ki * e), np.diag(kd * e)
+    ints = [j for j in range(3) if active[j] and ki[j] != 0.0]
+    E = np.eye(3)[:, ints]
+    N, n = A.shape[0], A.shape[1]
+    m = len(ints)
+    Acl = np.zeros((N, n + m, n + m))
+    Acl[:, :n, :n] = A - B @ (Kp @ C_theta + Kd @ C_rate)
+    Acl[:, :n, n:] = -B @ Ki @ E
+    Acl[:, n:, :n] = E.T @ C_theta
+    return Acl
+
+
 class AttitudeLoop:
     """PID attitude loop of a design, coupled or cascade (see the module docstring).
 
@@ -265,36 +331,17 @@ class AttitudeLoop:
 
     def _build_plant_realisation(self):
         m = self.model
+        A_f, B_f, C_f, _ = m.flexible_state_space()
+        A, B, C_theta, C_rate = plant_realisation(self.loop_model, m.M[None], m.C[None], m.K[None], m.U,
+                                                  m.rigid_modes, A_f[None], B_f[None], C_f[None])
         if self.loop_model == "coupled":
-            # remove the three translational rigid modes: torque cannot move them, theta_b
-            # cannot see them, and they make A defective
-            Phi_t = m.rigid_modes[:, 0:3]
-            W = scipy.linalg.null_space((m.M @ Phi_t).T)
-            Mw, Cw, Kw = W.T @ m.M @ W, W.T @ m.C @ W, W.T @ m.K @ W
-            nw = W.shape[1]
-            Mwi = np.linalg.inv(Mw)
-            A = np.block([[np.zeros((nw, nw)), np.eye(nw)], [-Mwi @ Kw, -Mwi @ Cw]])
-            B = np.vstack([np.zeros((nw, 3)), Mwi @ W.T @ m.U[:, 3:6]])
-            Sth = W[9:12]
-            C_theta = np.hstack([Sth, np.zeros((3, nw))])
-            C_rate = np.hstack([np.zeros((3, nw)), Sth])
             # exact frequency response: rigid rotation analytically plus the flexible subspace
             Phi = m.rigid_modes
             self._rigid_gain = Phi[9:12] @ np.linalg.solve(Phi.T @ m.M @ Phi, Phi.T @ m.U[:, 3:6])
             self._flex_out = m.flexible_basis[9:12]
         else:
-            Af, Bf, Cf, _ = m.flexible_state_space()
-            nf = Af.shape[0]
-            Ib_inv = np.linalg.inv(m.M[9:12, 9:12])
-            A = np.zeros((nf + 6, nf + 6))
-            A[:nf, :nf] = Af
-            A[nf:nf + 3, nf + 3:] = np.eye(3)
-            A[nf + 3:, :nf] = Ib_inv @ Cf[3:6]
-            B = np.vstack([Bf[:, 3:6], np.zeros((6, 3))])
-            C_theta = np.hstack([np.zeros((3, nf)), np.eye(3), np.zeros((3, 3))])
-            C_rate = np.hstack([np.zeros((3, nf + 3)), np.eye(3)])
-            self._Ib_inv = Ib_inv
-        self.A_plant, self.B_plant, self.C_theta, self.C_rate = A, B, C_theta, C_rate
+            self._Ib_inv = np.linalg.inv(m.M[9:12, 9:12])
+        self.A_plant, self.B_plant, self.C_theta, self.C_rate = A[0], B[0], C_theta[0], C_rate[0]
 
     def plant_response(self, omega_rad_s):
         """P(jw) from commanded torque to bus attitude, shape (len(w), 3, 3) (rad/(N m))."""
@@ -329,18 +376,9 @@ class AttitudeLoop:
         return [j for j in range(3) if active[j] and self.ki[j] != 0.0]
 
     def closed_loop_matrix(self, active=(1, 1, 1)):
-        """State matrix with the axes flagged in ``active`` closed; state [plant, int theta_j].
-
-        An integrator state is kept only for a closed axis with K_i > 0: a state that nothing
-        feeds back would add an eigenvalue at exactly zero.
-        """
-        Kp, Ki, Kd = self._gain_matrices(active)
-        A, B = self.A_plant, self.B_plant
-        ints = self._integrator_axes(active)
-        E = np.eye(3)[:, ints]  # selects the integrated axes
-        top = np.hstack([A - B @ (Kp @ self.C_theta + Kd @ self.C_rate), -B @ Ki @ E])
-        bottom = np.hstack([E.T @ self.C_theta, np.zeros((len(ints), len(ints)))])
-        return np.vstack([top, bottom])
+        """State matrix with the axes flagged in ``active`` closed; state [plant, int theta_j]."""
+        return closed_loop_matrix(self.A_plant[None], self.B_plant[None], self.C_theta[None], self.C_rate[None],
+                                  self.kp, self.ki, self.kd, active)[0]
 
     def loop_realisation(self, axis):
         """(A, B, C) of L_i with the other axes closed (D = 0)."""

@@ -28,7 +28,7 @@ from .errors import DesignError
 from .geometry import skew, strut_directions
 
 __all__ = ["StructuralModel", "build_model", "check_mass_matrix", "mass_matrix", "strut_basis",
-           "ParametricStructure", "parametric_structure", "assemble"]
+           "ParametricStructure", "parametric_structure", "assemble", "first_order"]
 
 
 def _parallel_axis(inertia_cm, mass, offset):
@@ -154,6 +154,23 @@ def rigid_body_modes(design):
     return Phi
 
 
+def first_order(M, C, K, U):
+    """A and B of x'' = M^-1 (U u - C x' - K x) in first-order form, state [x; x'].
+
+    Works on single matrices and on stacks (leading dimensions broadcast).
+    """
+    n = M.shape[-1]
+    lead = M.shape[:-2]
+    Minv = np.linalg.inv(M)
+    A = np.zeros(lead + (2 * n, 2 * n))
+    A[..., :n, n:] = np.eye(n)
+    A[..., n:, :n] = -Minv @ K
+    A[..., n:, n:] = -Minv @ C
+    B = np.zeros(lead + (2 * n, U.shape[-1]))
+    B[..., n:, :] = Minv @ U
+    return A, B
+
+
 @dataclass(frozen=True)
 class StructuralModel:
     """Second-order model M x'' + C x' + K x = U u, F_e = K_e x + C_e x' (Eqs. 11-12).
@@ -188,10 +205,7 @@ class StructuralModel:
 
     def state_space(self):
         """A, B, C_z, D of Eq. 13 for the full (defective) state X = [x; x']."""
-        n = self.dof
-        Minv = np.linalg.inv(self.M)
-        A = np.block([[np.zeros((n, n)), np.eye(n)], [-Minv @ self.K, -Minv @ self.C]])
-        B = np.vstack([np.zeros((n, 6)), Minv @ self.U])
+        A, B = first_order(self.M, self.C, self.K, self.U)
         Cz = np.hstack([self.K_e, self.C_e])
         return A, B, Cz, np.zeros((6, 6))
 
@@ -204,11 +218,7 @@ class StructuralModel:
             2(n-6) states; G(s) = C (sI - A)^-1 B equals Eq. 14 exactly.
         """
         Q = self.flexible_basis
-        Mf, Cf, Kf = Q.T @ self.M @ Q, Q.T @ self.C @ Q, Q.T @ self.K @ Q
-        nf = Q.shape[1]
-        Mfi = np.linalg.inv(Mf)
-        A = np.block([[np.zeros((nf, nf)), np.eye(nf)], [-Mfi @ Kf, -Mfi @ Cf]])
-        B = np.vstack([np.zeros((nf, 6)), Mfi @ Q.T @ self.U])
+        A, B = first_order(Q.T @ self.M @ Q, Q.T @ self.C @ Q, Q.T @ self.K @ Q, Q.T @ self.U)
         C = np.hstack([self.K_e @ Q, self.C_e @ Q])
         return A, B, C, np.zeros((6, 6))
 
