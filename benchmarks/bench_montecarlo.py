@@ -23,8 +23,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def main():
-    from vipopt.montecarlo import run_montecarlo, sample_inputs
-    from vipopt.study import load_study
+    from vipopt.studies.montecarlo import run_montecarlo, sample_inputs
+    from vipopt.studies.spec import load_study
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--samples", type=int, default=100_000)

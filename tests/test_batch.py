@@ -47,7 +47,8 @@ def test_batch_frame_has_unit_suffixed_columns(batch):
     _, inputs, br = batch
     frame = br.frame()
     assert len(frame) == len(inputs)
-    assert "gain_margin_db_z" in frame and "bandwidth_hz_x" in frame and "feasible" in frame
+    assert "gain_margin_z_db" in frame and "bandwidth_x_hz" in frame and "feasible" in frame
+    assert "isolation_rz" in frame and "slack_gain_margin_z_db" in frame and "pass_torque_deviation_rz" in frame
 
 
 def test_results_do_not_depend_on_the_other_designs_in_a_chunk():

@@ -1,3 +1,4 @@
+import dataclasses
 import json
 import subprocess
 import sys
@@ -124,7 +125,7 @@ def test_failed_run_leaves_previous_results(tmp_path, monkeypatch):
         raise RuntimeError("disk on fire")
 
     kind = studies.KINDS["evaluate"]
-    monkeypatch.setitem(studies.KINDS, "evaluate", type(kind)(kind.options, boom, kind.validate, kind.help))
+    monkeypatch.setitem(studies.KINDS, "evaluate", dataclasses.replace(kind, run=boom))
     assert main(["run", str(study), "--results-dir", str(results), "--quiet"]) == 3  # internal error, one line
     assert (results / "s" / "run.json").read_text() == before
     assert [p.name for p in results.iterdir()] == ["s"]

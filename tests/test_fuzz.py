@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 
 from vipopt.design import paper_design
 from vipopt.errors import DesignError
-from vipopt.report import _jsonable
+from vipopt.studies.report import jsonable as _jsonable
 from vipopt.requirements import evaluate
 
 log_uniform = lambda lo, hi: st.floats(np.log10(lo), np.log10(hi)).map(lambda x: 10.0 ** x)

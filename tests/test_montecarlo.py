@@ -4,7 +4,7 @@ import pytest
 from pandas.testing import assert_frame_equal
 
 from vipopt.design import paper_design
-from vipopt.montecarlo import run_montecarlo, sample_inputs
+from vipopt.studies.montecarlo import run_montecarlo, sample_inputs
 
 
 @pytest.fixture(scope="module")

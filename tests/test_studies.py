@@ -12,10 +12,10 @@ import pytest
 from numpy.testing import assert_allclose
 
 from vipopt.cli import main
-from vipopt.report import write_csv
+from vipopt.studies.report import write_csv
 from vipopt.requirements import evaluate
-from vipopt.study import load_study, run_study
-from vipopt.sweep_study import Axis
+from vipopt.studies.axes import Axis
+from vipopt.studies.spec import load_study, run_study
 
 ROOT = Path(__file__).resolve().parents[1]
 STUDIES = sorted(p for p in (ROOT / "studies").glob("*.toml") if "study" in tomllib.loads(p.read_text()))
@@ -31,11 +31,11 @@ def _shrink(study):
     o = dict(study.options)
     kind = study.kind
     if kind == "sweep":
-        o["_axes"] = [Axis(a.parameter, _few(a.values), a.scale) for a in o["_axes"]]
+        o["axes"] = [Axis(a.parameter, _few(a.values), a.scale) for a in o["axes"]]
         o["backend"] = "serial"
     elif kind == "boundary":
-        a = o["_along"]
-        o["_along"] = Axis(a.parameter, _few(a.values, 2), a.scale)
+        a = o["along"]
+        o["along"] = Axis(a.parameter, _few(a.values, 2), a.scale)
         o.update(scan_points=5, rtol=1e-2, backend="serial")
     elif kind == "pareto":
         o.update(epsilon_values=o["epsilon_values"][:2], starts=1, nsga2_population=8, nsga2_min_evaluations=0)
@@ -93,7 +93,7 @@ def test_sweep_points_equal_the_single_design_path(tmp_path):
         d = d.replace(payload=dataclasses.replace(d.payload, mass_kg=row["payload.mass_kg"]))
         ev = evaluate(d)
         for r in ev.requirements:
-            col = r.name + {"dB": "_db", "1/s": "_per_s"}.get(r.unit, "")
+            col = r.column
             if math.isinf(r.value):
                 assert row[col] == r.value, col
             else:
@@ -110,7 +110,7 @@ def test_sweep_is_identical_serial_processes_and_dask(tmp_path):
     study = load_study(_sweep_study(tmp_path, 'kind = "sweep"\n[sweep]\n'
                                     'x = { parameter = "array_damping_ratio", min = 1e-4, max = 0.05, points = 6 }\n'))
     names = ["array_damping_ratio"]
-    pts = study.options["_axes"][0].values[:, None]
+    pts = study.options["axes"][0].values[:, None]
     serial = evaluate_points(study.design, names, pts, backend="serial", chunk=2)
     procs = evaluate_points(study.design, names, pts, backend="processes", workers=2, chunk=2)
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None) as cluster, \
@@ -124,7 +124,7 @@ def test_boundary_brackets_a_real_change_of_verdict(tmp_path):
     p = _sweep_study(tmp_path, 'kind = "boundary"\n[boundary]\nbackend = "serial"\nrtol = 1e-4\n'
                      'along = { parameter = "array_fundamental_hz", values = [0.5, 1.02] }\n'
                      'search = { parameter = "array_damping_ratio", min = 1e-4, max = 0.2 }\n'
-                     'requirement = "torque_deviation"\nfind = "min"\n', name="bd")
+                     'requirement = "torque"\nfind = "min"\n', name="bd")
     study = load_study(p)
     out = run_study(study, tmp_path / "r", quiet=True)
     table = pd.read_csv(out / "boundary.csv")
@@ -180,9 +180,9 @@ def test_pareto_front_is_monotone_non_dominated_and_exactly_feasible(tmp_path):
     t = pd.read_csv(out / "pareto.csv").sort_values("epsilon_min_gain_margin_db")
     assert t.feasible.all() and t.nondominated.all()
     # a tighter gain-margin level never gives a better isolation optimum
-    assert np.all(np.diff(t.isolation_peak.to_numpy()) > 0)
-    assert np.all(t.min_gain_margin_db.to_numpy() >= t.epsilon_min_gain_margin_db.to_numpy() - 1e-6)
-    F = np.column_stack([t.isolation_peak, -t.min_gain_margin_db])
+    assert np.all(np.diff(t.isolation_max.to_numpy()) > 0)
+    assert np.all(t.gain_margin_min_db.to_numpy() >= t.epsilon_min_gain_margin_db.to_numpy() - 1e-6)
+    F = np.column_stack([t.isolation_max, -t.gain_margin_min_db])
     for i in range(len(F)):
         for j in range(len(F)):
             assert not (i != j and np.all(F[j] <= F[i]) and np.any(F[j] < F[i]))
@@ -192,7 +192,7 @@ def test_pareto_front_is_monotone_non_dominated_and_exactly_feasible(tmp_path):
     for i, (_, row) in enumerate(pd.read_csv(out / "pareto.csv").iterrows()):
         ev = evaluate(load_design(out / "designs" / f"level_{i:02d}.toml"))
         peak = max(r.value for r in ev.requirements if r.name.startswith("isolation_"))
-        assert_allclose(peak, row.isolation_peak, rtol=1e-6)
+        assert_allclose(peak, row.isolation_max, rtol=1e-6)
     assert main(["plot", str(out), str(out)]) == 0
 
 

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .design import AXES, DIRECTIONS
+from .requirements import column_name, group, requirement_columns, requirement_set
 from .margins import closed_loop_matrix, plant_realisation
 from .structure import first_order, parametric_structure, rigid_body_modes
 
@@ -91,6 +92,8 @@ class BatchResult:
 
     Attributes
     ----------
+    requirements : Requirements
+        The requirement set the verdicts refer to.
     isolation_peak : ndarray, shape (N, 6)
         Largest |G_ii| for f >= isolation band edge, per direction x..rz.
     isolation_peak_freq_hz : ndarray, shape (N, 6)
@@ -100,11 +103,9 @@ class BatchResult:
     gain_margin_db, phase_margin_deg, gain_crossover_hz, phase_crossover_hz, bandwidth_hz :
         ndarray, shape (N, 3), per axis x, y, z.
     spectral_abscissa : ndarray, shape (N,)
-    feasible : ndarray of bool, shape (N,)
-    passed : dict
-        Requirement name (as in :func:`vipopt.requirements.evaluate`) to a bool array.
     """
 
+    requirements: object
     isolation_peak: np.ndarray
     isolation_peak_freq_hz: np.ndarray
     torque_deviation: np.ndarray
@@ -115,27 +116,61 @@ class BatchResult:
     phase_crossover_hz: np.ndarray
     bandwidth_hz: np.ndarray
     spectral_abscissa: np.ndarray
-    feasible: np.ndarray
-    passed: dict
+
+    def __len__(self):
+        return len(self.spectral_abscissa)
+
+    def __repr__(self):
+        return f"BatchResult({len(self)} designs, {int(self.feasible.sum())} feasible)"
+
+    def requirement_values(self):
+        """Requirement name (:func:`vipopt.requirements.requirement_set`) to its N values.
+
+        As in the single-design path, an unstable closed loop has no gain margin (-inf).
+        """
+        unstable = ~(self.spectral_abscissa < 0)
+        torque_members = group("torque").members(self.requirements)
+        values = {}
+        for r in requirement_set(self.requirements):
+            if r.group == "isolation":
+                values[r.name] = self.isolation_peak[:, DIRECTIONS.index(r.member)]
+            elif r.group == "torque":
+                values[r.name] = self.torque_deviation[:, torque_members.index(r.member)]
+            elif r.group == "gain_margin":
+                values[r.name] = np.where(unstable, -math.inf, self.gain_margin_db[:, AXES.index(r.member)])
+            else:
+                values[r.name] = self.spectral_abscissa
+        return values
+
+    @property
+    def passed(self):
+        """Requirement name to a bool array of verdicts."""
+        return {r.name: r.passed(v) for r, v in zip(requirement_set(self.requirements),
+                                                      self.requirement_values().values())}
+
+    @property
+    def feasible(self):
+        """Every requirement holds, per design."""
+        return np.logical_and.reduce(list(self.passed.values()))
 
     def frame(self):
-        """All quantities as a pandas DataFrame, one row per design, unit-suffixed columns."""
+        """One row per design: every requirement's value, slack and verdict, ``feasible``, and
+        the margins' phase margins, crossovers and bandwidths (the vocabulary's columns)."""
         import pandas as pd
 
-        cols = {}
-        for j, d in enumerate(DIRECTIONS):
-            cols[f"isolation_peak_{d}"] = self.isolation_peak[:, j]
-        for j, d in enumerate(("rx", "ry", "rz")):
-            cols[f"torque_deviation_{d}"] = self.torque_deviation[:, j]
+        cols = requirement_columns(self.requirements, self.requirement_values())
         for j, a in enumerate(AXES):
-            cols[f"gain_margin_db_{a}"] = self.gain_margin_db[:, j]
-            cols[f"phase_margin_deg_{a}"] = self.phase_margin_deg[:, j]
-            cols[f"bandwidth_hz_{a}"] = self.bandwidth_hz[:, j]
-        cols["closed_loop_spectral_abscissa_per_s"] = self.spectral_abscissa
-        for name, ok in self.passed.items():
-            cols[f"pass_{name}"] = ok
-        cols["feasible"] = self.feasible
+            cols[column_name(f"phase_margin_{a}", "deg")] = self.phase_margin_deg[:, j]
+            cols[column_name(f"gain_crossover_{a}", "Hz")] = self.gain_crossover_hz[:, j]
+            cols[column_name(f"phase_crossover_{a}", "Hz")] = self.phase_crossover_hz[:, j]
+            cols[column_name(f"bandwidth_{a}", "Hz")] = self.bandwidth_hz[:, j]
         return pd.DataFrame(cols)
+
+    def to_json_dict(self):
+        """Column name to a list of values (infinities as None)."""
+        frame = self.frame()
+        return {c: [None if isinstance(v, float) and not math.isfinite(v) else v for v in frame[c].tolist()]
+                for c in frame.columns}
 
 
 # ----------------------------------------------------------------------------------------------
@@ -677,13 +712,4 @@ def evaluate_batch(base, inputs, chunk=64):
     inverse = np.empty(len(order), int)
     inverse[order] = np.arange(len(order))
     iso, iso_f, tq, tq_f, gm, pm, wgc, wpc, bw, sa = [np.concatenate(x)[inverse] for x in zip(*parts)]
-    passed = {}
-    for d in req.isolation_directions:
-        passed[f"isolation_{d}"] = iso[:, DIRECTIONS.index(d)] <= req.max_transmissibility
-    for j, d in enumerate(("rx", "ry", "rz")):
-        passed[f"torque_deviation_{d}"] = tq[:, j] <= req.max_torque_deviation
-    for j, a in enumerate(AXES):
-        passed[f"gain_margin_{a}"] = (gm[:, j] >= req.min_gain_margin_db) & (sa < 0)
-    passed["closed_loop_spectral_abscissa"] = sa < 0
-    feasible = np.logical_and.reduce(list(passed.values()))
-    return BatchResult(iso, iso_f, tq, tq_f, gm, pm, wgc, wpc, bw, sa, feasible, passed)
+    return BatchResult(req, iso, iso_f, tq, tq_f, gm, pm, wgc, wpc, bw, sa)

@@ -40,9 +40,9 @@ def _setup_run(p):
 
 
 def _cmd_run(args):
-    from .study import load_study, run_study
-
     from pathlib import Path
+
+    from .studies.spec import load_study, run_study
 
     if Path(args.results_dir).exists() and not Path(args.results_dir).is_dir():
         raise DesignError("expected a folder for the results, found a file", args.results_dir, "--results-dir")
@@ -62,10 +62,12 @@ def _fmt(v):
 
 
 def _table(ev):
-    lines = [f"{'requirement':<26} {'value':>11} {'lower':>9} {'upper':>9} {'slack':>11}  result"]
+    """The requirement rows: value, unit, bounds, slack to the binding bound, frequency and verdict."""
+    lines = [f"{'requirement':<30} {'value':>11} {'unit':>4} {'lower':>9} {'upper':>9} {'slack':>11} "
+             f"{'at (Hz)':>9}  result"]
     for r in ev.requirements:
-        lines.append(f"{r.name:<26} {_fmt(r.value):>11} {_fmt(r.lower):>9} {_fmt(r.upper):>9} "
-                     f"{_fmt(r.slack):>11}  {'pass' if r.passed else 'FAIL'}")
+        lines.append(f"{r.name:<30} {_fmt(r.value):>11} {r.unit or '-':>4} {_fmt(r.lower):>9} {_fmt(r.upper):>9} "
+                     f"{_fmt(r.slack):>11} {_fmt(r.freq_hz):>9}  {'pass' if r.passed else 'FAIL'}")
     lines.append(f"feasible: {ev.feasible}")
     return "\n".join(lines)
 
@@ -73,11 +75,11 @@ def _table(ev):
 def _cmd_evaluate(args):
     from .design import DIRECTIONS, load_design
     from .requirements import evaluate
-    from .report import _jsonable
+    from .studies.report import jsonable
 
     ev = evaluate(load_design(args.design))
     if args.json:
-        print(json.dumps(_jsonable(ev.to_json_dict()), indent=2, allow_nan=False))
+        print(json.dumps(jsonable(ev.to_json_dict()), indent=2, allow_nan=False))
         return 0
     print("coupled modes:")
     for f, z in zip(ev.natural_frequencies_hz, ev.damping_ratios):
@@ -118,12 +120,12 @@ def _setup_certify(p):
 def _cmd_certify(args):
     from .certify import certify_design
     from .design import load_design
-    from .report import _jsonable
+    from .studies.report import jsonable
 
     design = load_design(args.design)
     certs = certify_design(design, tuple(args.direction) if args.direction else None)
     if args.json:
-        print(json.dumps(_jsonable({"certificates": [c.__dict__ for c in certs]}), indent=2, allow_nan=False))
+        print(json.dumps(jsonable({"certificates": [c.__dict__ for c in certs]}), indent=2, allow_nan=False))
     else:
         f_lo = design.requirements.isolation_band_min_hz
         print(f"generalized KYP certificate of |G_ii(jw)| <= bound for all f >= {f_lo:g} Hz")
@@ -141,8 +143,8 @@ def _setup_plot(p):
 def _cmd_plot(args):
     from pathlib import Path
 
-    from .report import read_run_info
     from .studies import KINDS
+    from .studies.report import read_run_info
 
     jobs = []
     for folder in args.results:

@@ -5,7 +5,7 @@ names the file, the key, what was expected and what was found. The command-line 
 that line and exits with code 2.
 """
 
-__all__ = ["VipoptError", "DesignError", "SolverFailed"]
+__all__ = ["VipoptError", "DesignError"]
 
 
 class VipoptError(Exception):
@@ -32,7 +32,3 @@ class DesignError(VipoptError, ValueError):
         parts = [p for p in (self.source, key) if p]
         prefix = ": ".join(parts)
         super().__init__(f"{prefix}: {message}" if prefix else message)
-
-
-class SolverFailed(VipoptError, RuntimeError):
-    """A numerical solver did not return a usable answer."""

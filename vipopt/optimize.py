@@ -38,9 +38,10 @@ import casadi as ca
 import numpy as np
 
 from .design import AXES, DIRECTIONS
+from .requirements import evaluate, group, requirement_set
 from .structure import assemble, parametric_structure
 
-__all__ = ["DesignVariable", "CoDesignProblem", "OptimizationResult", "OBJECTIVES", "VARIABLES",
+__all__ = ["DesignVariable", "CoDesignProblem", "OptimizationResult", "Objective", "OBJECTIVES", "VARIABLES",
            "SymbolicModel"]
 
 TWO_PI = 2.0 * np.pi
@@ -48,13 +49,43 @@ TWO_PI = 2.0 * np.pi
 #: Design variables and the design quantity each sets.
 VARIABLES = ("strut_stiffness_n_per_m", "strut_damping_n_s_per_m", "array_fundamental_hz", "array_damping_ratio")
 
-#: Objectives (all minimised).
+@dataclass(frozen=True)
+class Objective:
+    """A co-design objective: a requirement group's binding value or a design variable.
+
+    Attributes
+    ----------
+    description : str
+    quantity : str
+        A group of :data:`vipopt.requirements.GROUPS` (its binding value over its members, for
+        example the largest isolation peak) or one of :data:`VARIABLES`.
+    sense : {"min", "max"}
+        Whether the quantity is minimised or maximised.
+    """
+
+    description: str
+    quantity: str
+    sense: str
+
+    @property
+    def column(self):
+        """The table column of the objective's value (the vocabulary's group column, or the variable)."""
+        return group(self.quantity).worst_column if self.quantity not in VARIABLES else self.quantity
+
+    def value(self, evaluation, variable_values):
+        """The objective's exact value from an evaluation and the physical variable values."""
+        if self.quantity in VARIABLES:
+            return float(np.mean(variable_values[self.quantity]))
+        return evaluation.group_worst(self.quantity)
+
+
+#: Objectives, by name.
 OBJECTIVES = {
-    "min_isolation_peak": "largest |G_ii| above the isolation band edge",
-    "max_min_gain_margin": "maximise the smallest gain margin (minimise 10^(-GM/20))",
-    "min_array_fundamental": "lowest array fundamental frequency",
-    "min_array_damping": "lowest array damping ratio",
-    "min_strut_stiffness": "lowest (mean) strut stiffness",
+    "min_isolation_peak": Objective("largest |G_ii| above the isolation band edge", "isolation", "min"),
+    "max_min_gain_margin": Objective("maximise the smallest gain margin (minimise 10^(-GM/20))", "gain_margin", "max"),
+    "min_array_fundamental": Objective("lowest array fundamental frequency", "array_fundamental_hz", "min"),
+    "min_array_damping": Objective("lowest array damping ratio", "array_damping_ratio", "min"),
+    "min_strut_stiffness": Objective("lowest (mean) strut stiffness", "strut_stiffness_n_per_m", "min"),
 }
 
 
@@ -279,11 +310,11 @@ def _backoff(bound, direction):
 
 
 def _is_active(r, rtol=1e-3):
-    """A requirement is active when its value sits within rtol of the nearer finite bound."""
+    """A requirement is active when its value sits within rtol of the bound that binds."""
     if not math.isfinite(r.slack):
         return False
-    bound = r.lower if abs(r.value - r.lower) <= abs(r.upper - r.value) else r.upper
-    return math.isfinite(bound) and abs(r.value - bound) <= rtol * abs(bound)
+    bound = r.upper if math.isfinite(r.upper) and r.slack == r.upper - r.value else r.lower
+    return math.isfinite(bound) and abs(r.slack) <= rtol * abs(bound)
 
 
 class CoDesignProblem:
@@ -586,27 +617,23 @@ class CoDesignProblem:
     def _extra_start(self, z):
         if not self._extra:
             return np.zeros(0)
-        from .requirements import evaluate
-
         ev = evaluate(self.design_at(z))
         if self.objective_name == "min_isolation_peak":
-            return np.array([max(v.transmissibility for v in ev.isolation_peaks.values()) * 1.5])
+            return np.array([ev.group_worst("isolation") * 1.5])
         gm = min(m.gain_margin_db for m in ev.margins.values())
         return np.array([10 ** (-gm / 20) * 1.5 if math.isfinite(gm) else 0.5])
 
+    @property
+    def objective(self):
+        """The :class:`Objective`."""
+        return OBJECTIVES[self.objective_name]
+
     def exact_objective(self, ev, z):
         """Objective from the exact evaluation (physical units)."""
-        name = self.objective_name
         k, c, f, zeta = self.physical(np.asarray(z, float))
-        if name == "min_isolation_peak":
-            return max(ev.isolation_peaks[dname].transmissibility for dname in self.req.isolation_directions)
-        if name == "max_min_gain_margin":
-            return min(m.gain_margin_db for m in ev.margins.values())
-        if name == "min_array_fundamental":
-            return float(np.ravel(f)[0])
-        if name == "min_array_damping":
-            return float(np.ravel(zeta)[0])
-        return float(np.mean(k))
+        values = {"strut_stiffness_n_per_m": k, "strut_damping_n_s_per_m": c,
+                  "array_fundamental_hz": np.ravel(f)[0], "array_damping_ratio": np.ravel(zeta)[0]}
+        return self.objective.value(ev, values)
 
     def set_requirements(self, requirements):
         """Use another requirement set (limits only; the bands must not change), without rebuilding.
@@ -625,12 +652,14 @@ class CoDesignProblem:
         eps = requirements.max_torque_deviation
         gm_level = 10 ** (-requirements.min_gain_margin_db / 20)
         lower, upper = [], []
+        groups = {r.name: r.group for r in requirement_set(requirements)}
         for label, lo, hi in zip(self._labels, self._lower_raw, self._upper_raw):
-            if label.startswith("isolation_") and self.objective_name != "min_isolation_peak":
+            g = groups.get(label)
+            if g == "isolation" and self.objective_name != "min_isolation_peak":
                 lo, hi = 0.0, tau2
-            elif label.startswith("torque_deviation_"):
+            elif g == "torque":
                 lo, hi = (1 - eps) ** 2, (1 + eps) ** 2
-            elif label.startswith("gain_margin_") and self.objective_name != "max_min_gain_margin":
+            elif g == "gain_margin" and self.objective_name != "max_min_gain_margin":
                 lo = -gm_level
             lower.append(lo)
             upper.append(hi)
@@ -658,8 +687,6 @@ class CoDesignProblem:
         OptimizationResult
             Never raises for an infeasible or failed solve; its status says what happened.
         """
-        from .requirements import evaluate
-
         t0 = time.perf_counter()
         z0 = self.scaled_start() if z0 is None else np.asarray(z0, float)
         lo, hi = self.bounds() if bounds is None else (np.asarray(bounds[0], float), np.asarray(bounds[1], float))
@@ -740,11 +767,11 @@ class CoDesignProblem:
         for r in ev.requirements:
             if r.passed or not math.isfinite(r.freq_hz) or r.freq_hz <= 0:
                 continue
-            if r.name.startswith("isolation_"):
+            if r.group == "isolation":
                 put("iso", r.freq_hz)
-            elif r.name.startswith("torque_deviation_"):
+            elif r.group == "torque":
                 put("tq", r.freq_hz / f_ratio)
-            elif r.name.startswith("gain_margin_"):
+            elif r.group == "gain_margin":
                 put("gm", r.freq_hz / scale_k)
         return added
 
@@ -761,7 +788,7 @@ class CoDesignProblem:
         rng = np.random.default_rng(seed)
         points = [self.scaled_start()] + [lo + rng.uniform(0.1, 0.9, len(lo)) * (hi - lo) for _ in range(starts - 1)]
         results = [self.solve(z0, start=i) for i, z0 in enumerate(points)]
-        sign = -1.0 if self.objective_name == "max_min_gain_margin" else 1.0
+        sign = -1.0 if self.objective.sense == "max" else 1.0
         feasible = [r for r in results if r.feasible]
         if feasible:
             best = min(feasible, key=lambda r: sign * r.objective)

@@ -32,11 +32,13 @@ from functools import partial
 import numpy as np
 import pandas as pd
 
-from .design import AXES, DIRECTIONS, _SCHEMA, design_from_dict, design_to_toml
+from .batch import evaluate_batch, inputs_from_designs
+from .design import _SCHEMA, design_from_dict, design_to_toml
 from .errors import DesignError
+from .requirements import evaluate, requirement_columns, requirement_set
 
 __all__ = ["BATCH_PARAMETERS", "ALIASES", "parameter_names", "check_parameter", "validate_value", "batch_compatible",
-           "apply_parameters", "requirement_column", "requirement_columns", "evaluate_points", "map_chunks"]
+           "apply_parameters", "evaluate_points", "map_chunks"]
 
 #: Parameters that the batched evaluator varies directly.
 BATCH_PARAMETERS = ("strut_stiffness_n_per_m", "strut_damping_n_s_per_m", "array_fundamental_hz",
@@ -135,93 +137,29 @@ def apply_parameters(design, values, source="<parameters>"):
 
 
 # ----------------------------------------------------------------------------------------------
-# Requirement columns
-# ----------------------------------------------------------------------------------------------
-
-def requirement_column(result):
-    """Table column of a RequirementResult: its name with the unit as suffix (``gain_margin_x_db``)."""
-    return result.name + {"dB": "_db", "1/s": "_per_s"}.get(result.unit, "")
-
-
-def requirement_columns(requirements):
-    """(name, value column, lower, upper, strict) of every requirement of a requirement set.
-
-    The order and names are those of :func:`vipopt.requirements.evaluate`.
-    """
-    req = requirements
-    out = [(f"isolation_{d}", f"isolation_{d}", 0.0, req.max_transmissibility, False)
-           for d in req.isolation_directions]
-    out += [(f"torque_deviation_{d}", f"torque_deviation_{d}", 0.0, req.max_torque_deviation, False)
-            for d in ("rx", "ry", "rz")]
-    out += [(f"gain_margin_{a}", f"gain_margin_{a}_db", req.min_gain_margin_db, math.inf, False) for a in AXES]
-    out.append(("closed_loop_spectral_abscissa", "closed_loop_spectral_abscissa_per_s", -math.inf, 0.0, True))
-    return out
-
-
-def _rows_from_values(requirements, values):
-    """Value, slack and pass columns from a dict of value-column arrays."""
-    cols = {}
-    feasible = None
-    for name, col, lo, hi, strict in requirement_columns(requirements):
-        v = np.asarray(values[col], float)
-        with np.errstate(invalid="ignore"):
-            # an open bound (infinite) is never the nearer one, even for an infinite value
-            slack = np.minimum(v - lo if math.isfinite(lo) else np.inf, hi - v if math.isfinite(hi) else np.inf)
-            slack = np.where(np.isnan(v), np.nan, slack)
-            ok = (lo <= v) & ((v < hi) if strict else (v <= hi))
-        cols[col] = v
-        cols["slack_" + col] = slack
-        cols["pass_" + name] = ok
-        feasible = ok if feasible is None else feasible & ok
-    cols["feasible"] = feasible
-    return cols
-
-
-def _batch_values(result, requirements):
-    unstable = ~(result.spectral_abscissa < 0)
-    values = {}
-    for d in requirements.isolation_directions:
-        values[f"isolation_{d}"] = result.isolation_peak[:, DIRECTIONS.index(d)]
-    for j, d in enumerate(("rx", "ry", "rz")):
-        values[f"torque_deviation_{d}"] = result.torque_deviation[:, j]
-    for j, a in enumerate(AXES):
-        # as in the single-design path, an unstable closed loop has no gain margin (-inf)
-        values[f"gain_margin_{a}_db"] = np.where(unstable, -math.inf, result.gain_margin_db[:, j])
-    values["closed_loop_spectral_abscissa_per_s"] = result.spectral_abscissa
-    return values
-
-
-def _single_values(evaluation):
-    values = {}
-    for r in evaluation.requirements:
-        values[requirement_column(r)] = np.array([r.value])
-    return values
-
-
-# ----------------------------------------------------------------------------------------------
 # Evaluation on points
 # ----------------------------------------------------------------------------------------------
 
-def _evaluate_single(design, requirements):
-    from .requirements import evaluate
+def _nan_values(requirements, n):
+    return {r.name: np.full(n, math.nan) for r in requirement_set(requirements)}
 
+
+def _evaluate_single(design, requirements):
     try:
-        return _single_values(evaluate(design)), "ok"
+        return {name: np.array([v]) for name, v in evaluate(design).values().items()}, "ok"
     except (ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
-        nan = {col: np.array([math.nan]) for _, col, *_ in requirement_columns(requirements)}
-        return nan, f"failed: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}".rstrip(": ")
+        return (_nan_values(requirements, 1),
+                f"failed: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}".rstrip(": "))
 
 
 def _evaluate_group(base, names, points, source):
     """Evaluate points (rows of ``points``, columns ``names``) that share their generic values."""
-    from .batch import evaluate_batch, inputs_from_designs
-
     generic = {n: points[0, j] for j, n in enumerate(names) if n not in BATCH_PARAMETERS}
     try:
         base_g = apply_parameters(base, generic, source)
     except DesignError as exc:
-        nan = {col: np.full(len(points), math.nan) for _, col, *_ in requirement_columns(base.requirements)}
-        return nan, [f"invalid: {exc.key}: {exc.detail}"] * len(points), base.requirements
+        return (_nan_values(base.requirements, len(points)), [f"invalid: {exc.key}: {exc.detail}"] * len(points),
+                base.requirements)
     req = base_g.requirements
     designs = [apply_parameters(base_g, {n: points[i, j] for j, n in enumerate(names) if n in BATCH_PARAMETERS})
                for i in range(len(points))]
@@ -230,18 +168,18 @@ def _evaluate_group(base, names, points, source):
         try:
             with np.errstate(all="ignore"):
                 result = evaluate_batch(base_g, inputs_from_designs(base_g, designs), chunk=max(len(designs), 1))
-            values = _batch_values(result, req)
+            values = result.requirement_values()
         except (ArithmeticError, ValueError, np.linalg.LinAlgError):
             values = None
     redo = (range(len(points)) if values is None else
             np.flatnonzero(np.any(np.column_stack([np.isnan(v) for v in values.values()]), axis=1)))
     if values is None:
-        values = {col: np.full(len(points), math.nan) for _, col, *_ in requirement_columns(req)}
+        values = _nan_values(req, len(points))
     # points the batched path cannot represent or handle are evaluated on their own
     for i in redo:
         single, status[i] = _evaluate_single(designs[i], req)
-        for col, v in single.items():
-            values[col][i] = v[0]
+        for name, v in single.items():
+            values[name][i] = v[0]
     return values, status, req
 
 
@@ -256,7 +194,7 @@ def _evaluate_chunk(base, names, source, points):
     for idx in order.values():
         values, status, req = _evaluate_group(base, names, points[idx], source)
         cols = {"point": np.asarray(idx)}
-        cols.update(_rows_from_values(req, values))
+        cols.update(requirement_columns(req, values))
         cols["status"] = status
         frames.append(pd.DataFrame(cols))
     return pd.concat(frames).sort_values("point").drop(columns="point").reset_index(drop=True)

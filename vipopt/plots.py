@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["plot_transmissibility", "new_figure", "axis_label"]
+__all__ = ["plot_transmissibility", "transmissibility_limits", "new_figure", "axis_label"]
 
 
 def new_figure(nrows=1, ncols=1, **kwargs):
@@ -47,9 +47,16 @@ def plot_transmissibility(freq_hz, transmissibility, ax, label=None, limits=None
     return ax
 
 
+def transmissibility_limits(requirements):
+    """The ``limits`` of :func:`plot_transmissibility` from a requirement set."""
+    r = requirements
+    return {"isolation_band_min_hz": r.isolation_band_min_hz, "max_transmissibility": r.max_transmissibility,
+            "torque_band_max_hz": r.torque_band_max_hz, "max_torque_deviation": r.max_torque_deviation}
+
+
 _UNITS = (("_n_s_per_m", "N s/m"), ("_n_per_m", "N/m"), ("_n_m_s_per_rad", "N m s/rad"),
           ("_n_m_per_rad_s", "N m/(rad s)"), ("_n_m_per_rad", "N m/rad"), ("_kg_m2", "kg m^2"), ("_hz", "Hz"),
-          ("_kg", "kg"), ("_db", "dB"), ("_m", "m"), ("_per_s", "1/s"))
+          ("_kg", "kg"), ("_db", "dB"), ("_deg", "deg"), ("_m", "m"), ("_per_s", "1/s"))
 
 
 def axis_label(name):

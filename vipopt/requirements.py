@@ -1,13 +1,30 @@
-"""The requirement set and its exact evaluation for one design.
+"""The requirement vocabulary, and the exact evaluation of the requirement set for one design.
 
-Each requirement is reported as a :class:`RequirementResult` with its value, its limits stated as
-explicit bounds (never a sign convention), the slack to the nearest bound and a pass flag.
+Every requirement of vipopt is one entry of :data:`GROUPS` and nothing else: its name, its group,
+its unit, its bound (one-sided, or two-sided), the limit field of
+:class:`~vipopt.design.Requirements` that sets the bound, and from these its table columns, its
+slack and its pass rule. The single-design path (:func:`evaluate`), the batched path
+(:class:`vipopt.batch.BatchResult`), sweeps, boundaries, Monte Carlo, Pareto fronts, the
+co-design objectives, the command line and the JSON output all take their names, columns,
+slacks and verdicts from here. Adding a requirement is one entry in :data:`GROUPS` plus its
+evaluation in :func:`evaluate` and in the batched path.
+
+Column convention (unit suffix last): the value column is the name with its unit suffix
+(``isolation_x``, ``torque_deviation_rz``, ``gain_margin_x_db``,
+``closed_loop_spectral_abscissa_per_s``), the slack column is ``slack_`` plus the value column,
+and the verdict column is ``pass_`` plus the name.
+
+The slack is the distance to the bound that binds, positive when the requirement is met:
+``upper - value`` for an upper bound, ``value - lower`` for a lower bound, the smaller of the two
+for a two-sided requirement. An open (infinite) bound never binds, so an infinite gain margin
+has an infinite slack, and a NaN value a NaN slack and a failed verdict.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
@@ -16,49 +33,287 @@ from .design import AXES
 from .margins import AttitudeLoop
 from .structure import build_model
 
-__all__ = ["RequirementResult", "Evaluation", "evaluate"]
+__all__ = ["Group", "Requirement", "GROUPS", "LIMIT_GROUPS", "group", "UNIT_SUFFIXES", "requirement_set",
+           "column_name", "slack", "passed", "requirement_columns", "group_worst", "worst_of", "table_values", "RequirementResult",
+           "Evaluation", "evaluate"]
+
+#: Column suffix of each unit.
+UNIT_SUFFIXES = {"": "", "dB": "_db", "deg": "_deg", "Hz": "_hz", "1/s": "_per_s"}
+
+
+def column_name(quantity, unit):
+    """A table column: the quantity with its unit suffix last (``gain_margin_x`` -> ``gain_margin_x_db``)."""
+    return quantity + UNIT_SUFFIXES[unit]
 
 
 @dataclass(frozen=True)
-class RequirementResult:
-    """One requirement: lower <= value <= upper.
+class Group:
+    """A family of requirements that share a limit, a bound and a unit.
+
+    Attributes
+    ----------
+    name : str
+        ``"isolation"``, ``"torque"``, ``"gain_margin"``, ``"stability"``.
+    prefix : str
+        Requirement names are ``prefix_member`` (or ``prefix`` alone without members).
+    unit : str
+        A key of :data:`UNIT_SUFFIXES`.
+    bound : {"upper", "lower"}
+        Which side the limit bounds.
+    limit : str or None
+        The :class:`~vipopt.design.Requirements` field holding the limit; None for a fixed one.
+    members : callable
+        ``members(requirements) -> tuple of str``: directions or axes the group applies to.
+    description : str
+    worst_column : str
+        Column of the group's binding value over its members: the largest for an upper bound
+        (``isolation_max``), the smallest for a lower one (``gain_margin_min_db``).
+    fixed_limit : float
+        The limit when ``limit`` is None.
+    strict : bool
+        The value must stay strictly inside the bound (stability: abscissa < 0).
+    """
+
+    name: str
+    prefix: str
+    unit: str
+    bound: str
+    limit: str | None
+    members: Callable
+    description: str
+    worst_column: str
+    fixed_limit: float = 0.0
+    strict: bool = False
+
+    def limit_value(self, requirements):
+        """The limit of this group in a requirement set."""
+        return self.fixed_limit if self.limit is None else float(getattr(requirements, self.limit))
+
+
+#: The requirement groups, in the order every table lists them.
+GROUPS = (
+    Group("isolation", "isolation", "", "upper", "max_transmissibility",
+          lambda req: tuple(req.isolation_directions),
+          "peak |G_ii| in the isolation band (f >= isolation_band_min_hz)", "isolation_max"),
+    Group("torque", "torque_deviation", "", "upper", "max_torque_deviation",
+          lambda req: ("rx", "ry", "rz"),
+          "largest | |G_ii| - 1 | for rx, ry, rz in the torque band (0 <= f <= torque_band_max_hz)",
+          "torque_deviation_max"),
+    Group("gain_margin", "gain_margin", "dB", "lower", "min_gain_margin_db",
+          lambda req: AXES,
+          "attitude-loop gain margin per axis, loop at a time (-inf when the closed loop is unstable)",
+          "gain_margin_min_db"),
+    Group("stability", "closed_loop_spectral_abscissa", "1/s", "upper", None,
+          lambda req: ("",),
+          "largest real part of the closed-loop eigenvalues, all axes closed (stable when < 0)",
+          "closed_loop_spectral_abscissa_per_s", fixed_limit=0.0, strict=True),
+)
+_GROUPS_BY_NAME = {g.name: g for g in GROUPS}
+
+#: Requirement limit field -> its group (the limits an epsilon-constraint front can move).
+LIMIT_GROUPS = {g.limit: g for g in GROUPS if g.limit is not None}
+
+
+def group(name):
+    """The :class:`Group` called ``name``."""
+    return _GROUPS_BY_NAME[name]
+
+
+@dataclass(frozen=True)
+class Requirement:
+    """One requirement: ``lower <= value <= upper`` (``value < upper`` when strict).
 
     Attributes
     ----------
     name : str
         For example ``"isolation_rz"``.
-    value : float
-    lower, upper : float
-        Bounds; -inf or inf where open.
+    group : str
+    member : str
+        The direction or axis (``"rz"``, ``"x"``), or ``""``.
     unit : str
-    freq_hz : float
-        Frequency at which the value is attained, where that applies (Hz).
+    lower, upper : float
+        The bounds; -inf or inf where open.
+    strict : bool
     """
 
     name: str
-    value: float
+    group: str
+    member: str
+    unit: str
     lower: float
     upper: float
-    unit: str = ""
-    freq_hz: float = math.nan
     strict: bool = False
 
     @property
+    def column(self):
+        """Value column, unit suffix last (``gain_margin_x_db``)."""
+        return column_name(self.name, self.unit)
+
+    @property
+    def slack_column(self):
+        return "slack_" + self.column
+
+    @property
+    def pass_column(self):
+        return "pass_" + self.name
+
+    def slack(self, value):
+        """Distance to the binding bound (see :func:`slack`)."""
+        return slack(value, self.lower, self.upper)
+
+    def passed(self, value):
+        """Verdict (see :func:`passed`)."""
+        return passed(value, self.lower, self.upper, self.strict)
+
+
+def requirement_set(requirements):
+    """Every requirement of a requirement set, in table order.
+
+    Parameters
+    ----------
+    requirements : Requirements
+
+    Returns
+    -------
+    tuple of Requirement
+    """
+    out = []
+    for g in GROUPS:
+        limit = g.limit_value(requirements)
+        lower, upper = (-math.inf, limit) if g.bound == "upper" else (limit, math.inf)
+        for member in g.members(requirements):
+            name = f"{g.prefix}_{member}" if member else g.prefix
+            out.append(Requirement(name, g.name, member, g.unit, lower, upper, g.strict))
+    return tuple(out)
+
+
+def slack(value, lower, upper):
+    """Distance to the bound that binds; positive when met, NaN for a NaN value.
+
+    An open (infinite) bound never binds, even for an infinite value. Works on scalars and
+    arrays.
+    """
+    v = np.asarray(value, float)
+    with np.errstate(invalid="ignore"):
+        below = v - lower if math.isfinite(lower) else np.full(v.shape, np.inf)
+        above = upper - v if math.isfinite(upper) else np.full(v.shape, np.inf)
+        out = np.where(np.isnan(v), np.nan, np.minimum(below, above))
+    return float(out) if out.ndim == 0 else out
+
+
+def passed(value, lower, upper, strict=False):
+    """Whether ``lower <= value <= upper`` (``value < upper`` when strict); False for NaN."""
+    v = np.asarray(value, float)
+    with np.errstate(invalid="ignore"):
+        ok = (lower <= v) & ((v < upper) if strict else (v <= upper))
+    return bool(ok) if ok.ndim == 0 else ok
+
+
+def requirement_columns(requirements, values):
+    """Value, slack and verdict columns of every requirement, and ``feasible``.
+
+    Parameters
+    ----------
+    requirements : Requirements
+    values : dict
+        Requirement name to its values (array, one per design or point).
+
+    Returns
+    -------
+    dict
+        Column name to array, in table order.
+    """
+    cols = {}
+    feasible = None
+    for r in requirement_set(requirements):
+        v = np.asarray(values[r.name], float)
+        ok = np.asarray(r.passed(v), bool)
+        cols[r.column] = v
+        cols[r.slack_column] = np.asarray(r.slack(v), float)
+        cols[r.pass_column] = ok
+        feasible = ok if feasible is None else feasible & ok
+    cols["feasible"] = feasible
+    return cols
+
+
+def group_worst(requirements, values, group_name):
+    """The binding value of a group over its members, one per design or point: the largest for
+    an upper bound, the smallest for a lower one (NaN when any member is NaN).
+
+    Parameters
+    ----------
+    requirements : Requirements
+    values : dict
+        Requirement name to its values (scalar or array).
+    group_name : str
+
+    Returns
+    -------
+    ndarray, shape (n,)
+    """
+    stack = np.column_stack([np.atleast_1d(np.asarray(values[r.name], float))
+                             for r in requirement_set(requirements) if r.group == group_name])
+    return worst_of(group_name, stack)
+
+
+def worst_of(group_name, stack):
+    with np.errstate(invalid="ignore"):
+        out = stack.max(axis=1) if _GROUPS_BY_NAME[group_name].bound == "upper" else stack.min(axis=1)
+    return np.where(np.any(np.isnan(stack), axis=1), np.nan, out)
+
+
+def table_values(requirements, table):
+    """Requirement name to its values, from a table with the vocabulary's value columns."""
+    return {r.name: np.asarray(table[r.column], float) for r in requirement_set(requirements)}
+
+
+@dataclass(frozen=True)
+class RequirementResult:
+    """One requirement's exact value for one design.
+
+    Attributes
+    ----------
+    requirement : Requirement
+    value : float
+    freq_hz : float
+        Frequency at which the value is attained, where that applies (Hz); NaN otherwise.
+    """
+
+    requirement: Requirement
+    value: float
+    freq_hz: float = math.nan
+
+    name = property(lambda self: self.requirement.name)
+    group = property(lambda self: self.requirement.group)
+    unit = property(lambda self: self.requirement.unit)
+    lower = property(lambda self: self.requirement.lower)
+    upper = property(lambda self: self.requirement.upper)
+    column = property(lambda self: self.requirement.column)
+
+    @property
     def slack(self):
-        """Distance to the nearest bound; negative when violated, NaN when the value is NaN."""
-        if math.isnan(self.value):
-            return math.nan
-        # an open (infinite) bound is never the nearer one, even for an infinite value
-        below = self.value - self.lower if math.isfinite(self.lower) else math.inf
-        above = self.upper - self.value if math.isfinite(self.upper) else math.inf
-        return min(below, above)
+        """Distance to the binding bound; negative when violated, NaN when the value is NaN."""
+        return self.requirement.slack(self.value)
 
     @property
     def passed(self):
-        """Whether lower <= value <= upper (value < upper when strict; False for NaN)."""
-        if self.strict:
-            return bool(self.lower <= self.value < self.upper)
-        return bool(self.lower <= self.value <= self.upper)
+        """Whether the requirement holds."""
+        return self.requirement.passed(self.value)
+
+    def __repr__(self):
+        return (f"RequirementResult({self.name}={self.value:.6g}{' ' + self.unit if self.unit else ''}, "
+                f"slack={self.slack:.4g}, {'pass' if self.passed else 'FAIL'})")
+
+    def to_json_dict(self):
+        """name, group, unit, value, bounds, slack, verdict and frequency; infinities as None."""
+        return {"name": self.name, "group": self.group, "unit": self.unit, "value": _num(self.value),
+                "lower": _num(self.lower), "upper": _num(self.upper), "slack": _num(self.slack),
+                "passed": self.passed, "freq_hz": _num(self.freq_hz)}
+
+
+def _num(v):
+    v = float(v)
+    return v if math.isfinite(v) else None
 
 
 @dataclass(frozen=True)
@@ -81,9 +336,8 @@ class Evaluation:
         All three axes closed.
     loop_model : str
         ``"coupled"`` or ``"cascade"``.
-    requirements : list of RequirementResult
-    extras : dict
-        Analyses added by other modules (margins).
+    requirements : tuple of RequirementResult
+        In the order of :func:`requirement_set`.
     """
 
     natural_frequencies_hz: np.ndarray
@@ -94,7 +348,7 @@ class Evaluation:
     margins: dict
     closed_loop_stable: bool
     loop_model: str
-    requirements: list
+    requirements: tuple
     extras: dict = field(default_factory=dict)
 
     @property
@@ -102,32 +356,60 @@ class Evaluation:
         """True when every requirement passes."""
         return all(r.passed for r in self.requirements)
 
+    def values(self):
+        """Requirement name to its value."""
+        return {r.name: r.value for r in self.requirements}
+
+    def group_worst(self, group_name):
+        """The binding value of a group (see :func:`group_worst`)."""
+        return float(worst_of(group_name, np.array([[r.value for r in self.requirements if r.group == group_name]]))[0])
+
+    def frame(self):
+        """One row: every requirement's value, slack and verdict, and ``feasible`` (the
+        vocabulary's columns), plus the margins' phase margins, crossovers and bandwidths."""
+        import pandas as pd
+
+        cols = {}
+        for r in self.requirements:
+            cols[r.column] = [r.value]
+        for axis, m in self.margins.items():
+            cols.update({k: [v] for k, v in margin_columns(axis, m).items()})
+        for r in self.requirements:
+            cols[r.requirement.slack_column] = [r.slack]
+        for r in self.requirements:
+            cols[r.requirement.pass_column] = [r.passed]
+        cols["feasible"] = [self.feasible]
+        return pd.DataFrame(cols)
+
+    def __repr__(self):
+        failing = [r.name for r in self.requirements if not r.passed]
+        return (f"Evaluation(feasible={self.feasible}, loop_model={self.loop_model!r}, "
+                f"{len(self.natural_frequencies_hz)} modes, failing={failing})")
+
     def to_json_dict(self):
         """A JSON-ready mapping (infinite values become None)."""
-
-        def num(v):
-            v = float(v)
-            return None if not math.isfinite(v) else v
-
         out = {
-            "natural_frequencies_hz": [num(f) for f in self.natural_frequencies_hz],
-            "damping_ratios": [num(z) for z in self.damping_ratios],
-            "corner_frequency_hz": {k: num(v.freq_hz) for k, v in self.corner_frequencies.items()},
-            "peak_transmissibility_above_100hz": {k: num(v.transmissibility) for k, v in self.isolation_peaks.items()},
-            "torque_deviation_below_2hz": {k: num(v.deviation) for k, v in self.torque_deviations.items()},
+            "natural_frequencies_hz": [_num(f) for f in self.natural_frequencies_hz],
+            "damping_ratios": [_num(z) for z in self.damping_ratios],
+            "corner_frequency_hz": {k: _num(v.freq_hz) for k, v in self.corner_frequencies.items()},
+            "peak_transmissibility_above_100hz": {k: _num(v.transmissibility) for k, v in self.isolation_peaks.items()},
+            "torque_deviation_below_2hz": {k: _num(v.deviation) for k, v in self.torque_deviations.items()},
             "margins": {k: v.to_json_dict() for k, v in self.margins.items()},
             "closed_loop_stable": bool(self.closed_loop_stable),
             "loop_model": self.loop_model,
-            "requirements": [
-                {"name": r.name, "value": num(r.value), "lower": num(r.lower), "upper": num(r.upper),
-                 "slack": num(r.slack), "passed": r.passed, "unit": r.unit}
-                for r in self.requirements
-            ],
+            "requirements": [r.to_json_dict() for r in self.requirements],
             "feasible": self.feasible,
         }
-        for key, value in self.extras.items():
-            out[key] = value
+        out.update(self.extras)
         return out
+
+
+def margin_columns(axis, margins):
+    """Columns of the margins of one axis that are not requirements (unit suffix last)."""
+    return {column_name(f"phase_margin_{axis}", "deg"): margins.phase_margin_deg,
+            column_name(f"gain_crossover_{axis}", "Hz"): margins.gain_crossover_hz,
+            column_name(f"phase_crossover_{axis}", "Hz"): margins.phase_crossover_hz,
+            column_name(f"bandwidth_{axis}", "Hz"): margins.bandwidth_hz}
 
 
 def evaluate(design, model=None, loop_model=None):
@@ -151,24 +433,21 @@ def evaluate(design, model=None, loop_model=None):
     corners = corner_frequencies(design)
     iso_all = isolation_peaks(model, req.isolation_band_min_hz)
     torque = torque_deviations(model, req.torque_band_max_hz)
-    results = []
-    for name in req.isolation_directions:
-        peak = iso_all[name]
-        results.append(RequirementResult(f"isolation_{name}", peak.transmissibility, 0.0,
-                                         req.max_transmissibility, "", peak.freq_hz))
-    for name, dev in torque.items():
-        results.append(RequirementResult(f"torque_deviation_{name}", dev.deviation, 0.0,
-                                         req.max_torque_deviation, "", dev.freq_hz))
     loop = AttitudeLoop(design, model, loop_model)
     margins = loop.all_margins()
     abscissa = loop.spectral_abscissa()
-    for axis in AXES:
-        mg = margins[axis]
-        # an unstable closed loop has no gain margin to speak of: its row fails with -inf
-        value = mg.gain_margin_db if abscissa < 0 else -math.inf
-        results.append(RequirementResult(f"gain_margin_{axis}", value, req.min_gain_margin_db,
-                                         math.inf, "dB", mg.phase_crossover_hz))
-    results.append(RequirementResult("closed_loop_spectral_abscissa", abscissa, -math.inf, 0.0, "1/s",
-                                     strict=True))
+    results = []
+    for r in requirement_set(req):
+        if r.group == "isolation":
+            value, at = iso_all[r.member].transmissibility, iso_all[r.member].freq_hz
+        elif r.group == "torque":
+            value, at = torque[r.member].deviation, torque[r.member].freq_hz
+        elif r.group == "gain_margin":
+            m = margins[r.member]
+            # an unstable closed loop has no gain margin to speak of: its row fails with -inf
+            value, at = (m.gain_margin_db if abscissa < 0 else -math.inf), m.phase_crossover_hz
+        else:
+            value, at = abscissa, math.nan
+        results.append(RequirementResult(r, float(value), float(at)))
     return Evaluation(freq_hz, zeta, corners, iso_all, torque, margins, abscissa < 0, loop.loop_model,
-                      results)
+                      tuple(results))

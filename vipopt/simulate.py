@@ -376,7 +376,7 @@ def _sampled_loop_radius(plant, design, T):
     return float(np.abs(np.linalg.eigvals(F)).max())
 
 
-def _check_steps(design, duration_s, step_s, control_step_s, window_s, source, section):
+def check_steps(design, duration_s, step_s, control_step_s, window_s, source, section):
     def fail(key, msg):
         raise DesignError(msg, source, f"[{section}] {key}" if section else key)
 
@@ -437,7 +437,7 @@ def simulate(design, duration_s=100.0, step_s=5e-4, control_step_s=5e-3, mountin
     if mounting not in MOUNTINGS:
         raise DesignError(f"expected one of {', '.join(MOUNTINGS)}, found {mounting!r}", source,
                           f"[{section}] mounting" if section else "mounting")
-    N = _check_steps(design, duration_s, step_s, control_step_s, None, source, section)
+    N = check_steps(design, duration_s, step_s, control_step_s, None, source, section)
     T = control_step_s
     h = T / N
     K = int(math.ceil(duration_s / T - 1e-9))

@@ -17,7 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["results_directory", "write_csv", "write_json", "git_commit", "read_run_info"]
+from ..errors import DesignError
+
+__all__ = ["results_directory", "write_csv", "write_json", "jsonable", "progress", "git_commit", "package_version", "read_run_info"]
 
 
 @contextmanager
@@ -42,18 +44,26 @@ def results_directory(root, name):
         shutil.rmtree(old, ignore_errors=True)
 
 
+def progress(iterable, quiet, desc, total=None):
+    """A progress bar over ``iterable`` (none when quiet)."""
+    from tqdm import tqdm
+
+    return tqdm(iterable, desc=desc, total=total, disable=quiet, leave=False)
+
+
 def write_csv(frame, path):
     """Write a pandas DataFrame with full float precision; NaN is written as 'nan'."""
     frame.to_csv(path, index=False, float_format="%.10g", na_rep="nan")
 
 
-def _jsonable(value):
+def jsonable(value):
+    """A copy of nested data with numpy scalars and arrays as Python values, non-finite floats as None."""
     if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
+        return {str(k): jsonable(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
+        return [jsonable(v) for v in value]
     if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
+        return jsonable(value.tolist())
     if isinstance(value, (np.floating, float)):
         v = float(value)
         return v if math.isfinite(v) else None
@@ -66,7 +76,7 @@ def _jsonable(value):
 
 def write_json(data, path):
     """Write JSON; infinities and NaN become null."""
-    Path(path).write_text(json.dumps(_jsonable(data), indent=2, allow_nan=False) + "\n")
+    Path(path).write_text(json.dumps(jsonable(data), indent=2, allow_nan=False) + "\n")
 
 
 def git_commit():
@@ -80,6 +90,16 @@ def git_commit():
     return out.stdout.strip() or None
 
 
+def package_version():
+    """The installed vipopt version (``"unknown"`` when run from an uninstalled tree)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("vipopt")
+    except PackageNotFoundError:
+        return "unknown"
+
+
 def read_run_info(folder):
     """run.json of a results folder, as a dict.
 
@@ -88,8 +108,6 @@ def read_run_info(folder):
     DesignError
         When the folder has no readable run.json.
     """
-    from .errors import DesignError
-
     path = Path(folder) / "run.json"
     try:
         data = json.loads(path.read_text())

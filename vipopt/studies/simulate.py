@@ -26,18 +26,21 @@ import math
 import numpy as np
 import pandas as pd
 
-from .errors import DesignError
-from .plots import new_figure
+from ..errors import DesignError
+from ..plots import new_figure
+from ..simulate import MOUNTINGS, check_steps, harmonic_rate_response, simulate
+from ..statespace import frequency_response
+from ..structure import build_model
+from .options import OptionSpec
+from .paper import paper_value
 from .report import write_csv
-from .simulate import MOUNTINGS, _check_steps, harmonic_rate_response, simulate
-from .study import OptionSpec
 
-__all__ = ["PAPER_JITTER"]
+__all__ = []
 
-#: Sect. 4 of the seed paper: attitude-rate jitter without and with the VIP (rad/s), and ratio.
-PAPER_JITTER = {"without_vip_rad_s": 6.2e-6, "with_vip_rad_s": 3.8e-7, "ratio": 0.061}
+NAME = "simulate"
+HELP = "time-domain attitude simulation with CMG imbalance, with and without the VIP (Figs. 7-8)"
 
-_OPTIONS = (
+OPTIONS = (
     OptionSpec("duration_s", "number", 100.0, "positive"),
     OptionSpec("step_s", "number", 5e-4, "positive"),
     OptionSpec("control_step_s", "number", 5e-3, "positive"),
@@ -51,13 +54,14 @@ _OPTIONS = (
 )
 
 
-def _validate(o, source, section):
+def parse(o, design, source, section):
+    """Refuse steps the simulation cannot honour and unusable mountings."""
     if len(o["initial_attitude_deg"]) != 3:
         raise DesignError(f"expected 3 angles (roll, pitch, yaw), found {o['initial_attitude_deg']!r}", source,
                           f"[{section}] initial_attitude_deg")
     if len(set(o["mountings"])) != len(o["mountings"]):
         raise DesignError(f"expected each mounting once, found {o['mountings']!r}", source, f"[{section}] mountings")
-    _check_steps(o["_design"], o["duration_s"], o["step_s"], o["control_step_s"], o["jitter_window_s"],
+    check_steps(design, o["duration_s"], o["step_s"], o["control_step_s"], o["jitter_window_s"],
                  source, section)
     if o["history_step_s"] > o["duration_s"]:
         raise DesignError(f"expected a history step no longer than duration_s ({o['duration_s']!r} s), found "
@@ -69,6 +73,7 @@ def _validate(o, source, section):
     if not o["step_s"] <= o["fine_window_s"] <= o["duration_s"]:
         raise DesignError(f"expected a window between step_s and duration_s, found {o['fine_window_s']!r}", source,
                           f"[{section}] fine_window_s")
+    return o
 
 
 # ----------------------------------------------------------------------------------------------
@@ -223,7 +228,7 @@ def _plot_gimbals(results, path):
 # Run
 # ----------------------------------------------------------------------------------------------
 
-def _run(study, out, quiet):
+def run(study, out, quiet):
     o = study.options
     design = study.design
     results = {}
@@ -257,11 +262,11 @@ def _run(study, out, quiet):
         jv, jr = jit["vip"].amplitude_rad_s.max(), jit["rigid"].amplitude_rad_s.max()
         hv, hr = jit["vip"].half_peak_to_peak_rad_s.max(), jit["rigid"].half_peak_to_peak_rad_s.max()
         comparison = pd.DataFrame([
-            {"quantity": "jitter_without_vip_rad_s", "paper": PAPER_JITTER["without_vip_rad_s"], "vipopt": jr,
+            {"quantity": "jitter_without_vip_rad_s", "paper": paper_value("jitter_without_vip_rad_s"), "vipopt": jr,
              "vipopt_half_peak_to_peak": hr},
-            {"quantity": "jitter_with_vip_rad_s", "paper": PAPER_JITTER["with_vip_rad_s"], "vipopt": jv,
+            {"quantity": "jitter_with_vip_rad_s", "paper": paper_value("jitter_with_vip_rad_s"), "vipopt": jv,
              "vipopt_half_peak_to_peak": hv},
-            {"quantity": "ratio", "paper": PAPER_JITTER["ratio"], "vipopt": jv / jr, "vipopt_half_peak_to_peak": hv / hr},
+            {"quantity": "ratio", "paper": paper_value("jitter_ratio"), "vipopt": jv / jr, "vipopt_half_peak_to_peak": hv / hr},
         ])
         write_csv(comparison, out / "comparison_with_paper.csv")
         deltas = {m: r.gimbal_angles_rad[-1] for m, r in results.items()}
@@ -274,6 +279,16 @@ def _run(study, out, quiet):
 
 def _e(v):
     return f"{v:.3g}"
+
+
+def _array_decay(design):
+    """' (1.02 Hz mode, 0.7 % damping, about 22 s decay time)' for the design's lowest array mode."""
+    modes = [(f, z) for a in design.arrays for f, z in zip(a.frequencies_hz, a.damping_ratio)]
+    if not modes:
+        return ""
+    f, z = min(modes)
+    decay = f" about {1.0 / (z * 2.0 * math.pi * f):.3g} s decay time" if z > 0 else " undamped"
+    return f" ({f:.3g} Hz mode, {100 * z:.3g} % damping,{decay})"
 
 
 def _summary(study, results, jitter, jit, comparison, scaling):
@@ -297,8 +312,8 @@ def _summary(study, results, jitter, jit, comparison, scaling):
         lines += ["",
                   "The harmonic amplitude is the bus-rate component at the rotor harmonics (Hann-weighted least "
                   "squares), the largest of the three axes; the half peak-to-peak holds everything left in the "
-                  "window after a quadratic trend, chiefly the arrays' residual vibration from the slew (1.02 Hz "
-                  "mode, 0.7 % damping, about 22 s decay time).", ""]
+                  "window after a quadratic trend, chiefly the arrays' residual vibration from the slew"
+                  + _array_decay(d) + ".", ""]
     lines += ["Per axis (rad/s):", "", "| mounting | axis | sim | freq. domain, PID closed | rel. error | "
               "freq. domain, open | rel. error | half peak-to-peak |", "|---|---|---|---|---|---|---|---|"]
     for _, r in jitter.iterrows():
@@ -320,18 +335,16 @@ def _summary(study, results, jitter, jit, comparison, scaling):
               ""]
     if comparison is not None:
         ratio = comparison.vipopt.iloc[2]
-        from .statespace import frequency_response
-        from .structure import build_model
-
         G = np.abs(np.diagonal(frequency_response(build_model(d), [c.rotor_speed_rad_s / (2 * np.pi)])[0]))
         lines += ["## Why the numbers differ from the paper", "",
                   "- The paper gives no rotor data. The jitter is linear in the static imbalance U_s = m_w |rho_w| "
                   "and in the dynamic imbalance U_d, so the absolute values carry the uncertainty of the chosen "
                   f"U_s = {c.static_imbalance_kg_m[0]:.3g} kg m and U_d = {c.dynamic_imbalance_kg_m2[0]:.3g} kg m^2 "
                   "(typical values, see `vipopt.design.CmgCluster`; `scaling.csv` shows the effect). Without the "
-                  f"VIP this gives {_e(comparison.vipopt.iloc[0])} rad/s against the paper's 6.2e-6: the same "
+                  f"VIP this gives {_e(comparison.vipopt.iloc[0])} rad/s against the paper's "
+                  f"{paper_value('jitter_without_vip_rad_s'):g}: the same "
                   "order, which is all that typical values can show. No parameter was tuned towards the paper.",
-                  f"- The ratio ({100 * ratio:.2f} % here, 6.1 % in the paper) does not depend on the overall "
+                  f"- The ratio ({100 * ratio:.2f} % here, {100 * paper_value('jitter_ratio'):g} % in the paper) does not depend on the overall "
                   "imbalance level, but it does depend on how force and torque mix in the disturbance, which the "
                   "rotors' relative phases, the static/dynamic split and the CMG positions set (all unstated). "
                   "At the rotor frequency the VIP passes |G_ii| = "
@@ -385,13 +398,3 @@ def _summary(study, results, jitter, jit, comparison, scaling):
               "the paper too), bearing harmonics (available through `harmonic_numbers`, off by default), and "
               "null motion of the gimbals.", ""]
     return "\n".join(lines)
-
-
-def _register():
-    from .studies import register
-
-    register("simulate", _OPTIONS, _run, _validate,
-             "time-domain attitude simulation with CMG imbalance, with and without the VIP (Figs. 7-8)")
-
-
-_register()

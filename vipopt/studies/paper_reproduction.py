@@ -1,131 +1,47 @@
-"""Study kinds: ``evaluate`` and ``paper_reproduction``.
+"""Study kind ``paper_reproduction``: the paper's frequency-domain figures and numbers beside ours.
 
-Each kind is a :class:`Kind` with its option specs, an optional cross-option check and a runner
-``run(study, out_dir, quiet) -> dict`` that writes into ``out_dir`` and returns extra run.json
-entries.
+Figs. 4-5 (theta_z transmissibility against the arrays' fundamental frequency and damping), the
+corner frequencies and the attenuation above the isolation band edge of Sect. 3.2, and their
+sensitivity to the inputs the paper does not state. The paper's numbers come from
+:data:`vipopt.studies.paper.PAPER`; every other number printed is the design's own.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 import pandas as pd
 
-from .analysis import corner_frequencies, isolation_peaks, response_grid_hz, torque_deviations
-from .design import DIRECTIONS
-from .plots import new_figure, plot_transmissibility
-from .report import write_csv, write_json
-from .requirements import evaluate
-from .statespace import frequency_response
-from .study import OptionSpec, require_increasing
-from .structure import build_model
+from ..analysis import corner_frequencies, isolation_peaks, response_grid_hz, torque_deviations
+from ..design import DIRECTIONS
+from ..plots import new_figure, plot_transmissibility, transmissibility_limits
+from ..requirements import evaluate
+from ..statespace import frequency_response
+from ..structure import build_model
+from .options import OptionSpec, require_increasing
+from .paper import paper_value
+from .report import progress, write_csv, write_json
 
-__all__ = ["KINDS", "Kind", "PAPER"]
+__all__ = ["array_summary"]
 
-#: Numbers printed in the seed paper (Sect. 3.2 and Table 1), for side-by-side comparison.
-PAPER = {
-    "corner_freq_min_hz": 6.83,
-    "corner_freq_max_hz": 11.5,
-    "corner_freq_rz_hz": 11.5,
-    "max_transmissibility_above_100hz": 0.1,
-}
+NAME = "paper_reproduction"
+HELP = "the paper's frequency-domain figures and numbers (Figs. 4-5, corner frequencies)"
 
 
-@dataclass(frozen=True)
-class Kind:
-    """A study kind."""
-
-    options: tuple
-    run: Callable
-    validate: Callable | None = None
-    help: str = ""
-    plot: Callable | None = None
-
-
-KINDS = {}
+def array_summary(design):
+    """'arrays at 1.02/4.86/6.35 Hz, 0.7 % damping' (or 'no flexible arrays') for a design."""
+    if not design.arrays or not any(a.mode_count for a in design.arrays):
+        return "no flexible arrays"
+    f = "/".join(f"{x:.3g}" for x in design.arrays[0].frequencies_hz)
+    z = np.unique(np.concatenate([a.damping_ratio for a in design.arrays]))
+    zeta = f"{100 * z[0]:.3g} %" if len(z) == 1 else f"{100 * z.min():.3g}-{100 * z.max():.3g} %"
+    more = "" if all(np.array_equal(a.frequencies_hz, design.arrays[0].frequencies_hz) for a in design.arrays) \
+        else " (first array; the others differ)"
+    return f"{len(design.arrays)} arrays at {f} Hz{more}, {zeta} damping"
 
 
-def register(name, options, run, validate=None, help="", plot=None):
-    """Add a study kind to :data:`KINDS`.
-
-    ``plot(out_dir, run_info) -> list of file names`` redraws the kind's figures from the CSV
-    files in a results directory (``vipopt plot``).
-    """
-    KINDS[name] = Kind(tuple(options), run, validate, help, plot)
-
-
-def _progress(iterable, quiet, desc, total=None):
-    from tqdm import tqdm
-
-    return tqdm(iterable, desc=desc, total=total, disable=quiet, leave=False)
-
-
-# ----------------------------------------------------------------------------------------------
-# evaluate
-# ----------------------------------------------------------------------------------------------
-
-_FREQ_OPTIONS = (
-    OptionSpec("freq_min_hz", "number", 1e-2, "positive"),
-    OptionSpec("freq_max_hz", "number", 1e3, "positive"),
-    OptionSpec("points", "int", 1500, "positive"),
-)
-
-
-def _validate_freq(options, source, section):
-    require_increasing(options, "freq_min_hz", "freq_max_hz", source, section)
-
-
-def requirement_table(evaluation):
-    """The requirement rows of an evaluation as a DataFrame."""
-    return pd.DataFrame(
-        [{"requirement": r.name, "value": r.value, "lower": r.lower, "upper": r.upper,
-          "slack": r.slack, "passed": r.passed, "at_freq_hz": r.freq_hz}
-         for r in evaluation.requirements])
-
-
-def _run_evaluate(study, out, quiet):
-    design, o = study.design, study.options
-    model = build_model(design)
-    ev = evaluate(design, model)
-    write_json(ev.to_json_dict(), out / "evaluation.json")
-    write_csv(requirement_table(ev), out / "requirements.csv")
-    f = response_grid_hz(model, o["freq_min_hz"], o["freq_max_hz"], o["points"])
-    G = np.abs(np.diagonal(frequency_response(model, f), axis1=1, axis2=2))
-    write_csv(pd.DataFrame({"freq_hz": f, **{f"transmissibility_{d}": G[:, i] for i, d in enumerate(DIRECTIONS)}}),
-              out / "transmissibility.csv")
-    fig, ax = new_figure()
-    for i, d in enumerate(DIRECTIONS):
-        plot_transmissibility(f, G[:, i], ax, label=d, limits=_limits(design) if i == 0 else None)
-    ax.legend(ncol=3)
-    ax.set_title(f"{study.name}: transmissibility, every direction")
-    fig.savefig(out / "transmissibility.png", dpi=130)
-    lines = [f"# {study.name}", "", f"Design: `{study.design_path.name}`. Feasible: **{ev.feasible}**.", "",
-             "| requirement | value | lower | upper | slack | pass |", "|---|---|---|---|---|---|"]
-    for r in ev.requirements:
-        lines.append(f"| {r.name} | {r.value:.5g} | {r.lower:.4g} | {r.upper:.4g} | {r.slack:.4g} | "
-                     f"{'yes' if r.passed else 'NO'} |")
-    (out / "summary.md").write_text("\n".join(lines) + "\n")
-    return {"feasible": ev.feasible}
-
-
-def _limits(design):
-    r = design.requirements
-    return {"isolation_band_min_hz": r.isolation_band_min_hz, "max_transmissibility": r.max_transmissibility,
-            "torque_band_max_hz": r.torque_band_max_hz, "max_torque_deviation": r.max_torque_deviation}
-
-
-register("evaluate", _FREQ_OPTIONS, _run_evaluate, _validate_freq,
-         "requirements, modes and transmissibility of one design")
-
-
-# ----------------------------------------------------------------------------------------------
-# paper_reproduction
-# ----------------------------------------------------------------------------------------------
-
-_PAPER_OPTIONS = (
+OPTIONS = (
     OptionSpec("fig4_array_fundamentals_hz", "numbers", [0.005, 0.05, 0.5, 1.0], "positive"),
     OptionSpec("fig5_array_fundamental_hz", "number", 1.0, "positive"),
     OptionSpec("fig5_array_damping_ratios", "numbers", [0.001, 0.0015, 0.007, 0.02, 0.05], "unit_interval"),
@@ -174,9 +90,15 @@ def _sensitivity(design):
     return pd.DataFrame(rows)
 
 
-def _run_paper(study, out, quiet):
+def parse(options, design, source, section):
+    """Refuse a reversed frequency range."""
+    require_increasing(options, "freq_min_hz", "freq_max_hz", source, section)
+    return options
+
+
+def run(study, out, quiet):
     design, o = study.design, study.options
-    steps = _progress(range(5), quiet, "paper study", total=5)
+    steps = progress(range(5), quiet, "paper study", total=5)
     steps_iter = iter(steps)
 
     # Fig. 4: theta_z transmissibility for several array fundamental frequencies.
@@ -200,7 +122,7 @@ def _run_paper(study, out, quiet):
     fig, axes = new_figure(nrows, ncols, squeeze=False)
     for k, (f0, g) in enumerate(zip(fundamentals, curves)):
         ax = axes.flat[k]
-        plot_transmissibility(f, g, ax, limits=_limits(design), color="C0")
+        plot_transmissibility(f, g, ax, limits=transmissibility_limits(design.requirements), color="C0")
         ax.set_title(f"({chr(97 + k)}) array fundamental {f0:g} Hz")
     for ax in list(axes.flat)[len(fundamentals):]:
         ax.set_visible(False)
@@ -227,7 +149,7 @@ def _run_paper(study, out, quiet):
     fig, ax = new_figure()
     for z, g in zip(zetas, curves5):
         plot_transmissibility(f_5, g, ax, label=f"damping ratio {100 * z:g} %")
-    plot_transmissibility(f_5[:1], curves5[0][:1], ax, limits=_limits(design))
+    plot_transmissibility(f_5[:1], curves5[0][:1], ax, limits=transmissibility_limits(design.requirements))
     ax.set_xlim(0.1, 100)
     ax.legend()
     ax.set_title(rf"Fig. 5: $\theta_z$ transmissibility, array fundamental {f5:g} Hz")
@@ -244,15 +166,15 @@ def _run_paper(study, out, quiet):
         rows.append({
             "direction": d,
             "corner_freq_hz": c.freq_hz,
-            "paper_corner_freq_hz": PAPER["corner_freq_rz_hz"] if d == "rz" else np.nan,
-            "paper_corner_range_min_hz": PAPER["corner_freq_min_hz"],
-            "paper_corner_range_max_hz": PAPER["corner_freq_max_hz"],
+            "paper_corner_freq_hz": paper_value("corner_freq_rz_hz") if d == "rz" else np.nan,
+            "paper_corner_range_min_hz": paper_value("corner_freq_min_hz"),
+            "paper_corner_range_max_hz": paper_value("corner_freq_max_hz"),
             "peak_transmissibility_at_corner": c.peak_transmissibility,
             "mode_natural_freq_hz": c.mode_natural_freq_hz,
             "mode_energy_fraction": c.energy_fraction,
             "peak_transmissibility_above_100hz": iso[d].transmissibility,
             "attenuation_above_100hz_pct": 100 * (1 - iso[d].transmissibility),
-            "paper_required_attenuation_above_100hz_pct": 100 * (1 - PAPER["max_transmissibility_above_100hz"]),
+            "paper_required_attenuation_above_100hz_pct": 100 * (1 - paper_value("max_transmissibility_above_100hz")),
         })
     table = pd.DataFrame(rows)
     write_csv(table, out / "corner_frequencies_and_attenuation.csv")
@@ -266,9 +188,9 @@ def _run_paper(study, out, quiet):
     G = np.abs(np.diagonal(frequency_response(model, f_all), axis1=1, axis2=2))
     fig, ax = new_figure()
     for i, d in enumerate(DIRECTIONS):
-        plot_transmissibility(f_all, G[:, i], ax, label=d, limits=_limits(design) if i == 0 else None)
+        plot_transmissibility(f_all, G[:, i], ax, label=d, limits=transmissibility_limits(design.requirements) if i == 0 else None)
     ax.legend(ncol=3)
-    ax.set_title("Paper design: transmissibility in every direction (arrays at 1.02 Hz, 0.7 %)")
+    ax.set_title(f"{study.design_path.stem}: transmissibility in every direction ({array_summary(design)})")
     fig.savefig(out / "transmissibility_all_directions.png", dpi=130)
     write_csv(pd.DataFrame({"freq_hz": f_all, **{f"transmissibility_{d}": G[:, i] for i, d in enumerate(DIRECTIONS)}}),
               out / "transmissibility_all_directions.csv")
@@ -276,12 +198,16 @@ def _run_paper(study, out, quiet):
     next(steps_iter)
     ev = evaluate(design, model)
     write_json(ev.to_json_dict(), out / "evaluation.json")
-    (out / "summary.md").write_text(_paper_summary(design, table, sens, metrics4, metrics5, ev))
+    (out / "summary.md").write_text(_paper_summary(study, table, sens, metrics4, metrics5, ev))
     steps.close()
     return {"feasible": ev.feasible}
 
 
-def _paper_summary(design, table, sens, m4, m5, ev):
+def _paper_summary(study, table, sens, m4, m5, ev):
+    design = study.design
+    req = design.requirements
+    p_min, p_max, p_rz = (paper_value(k) for k in ("corner_freq_min_hz", "corner_freq_max_hz", "corner_freq_rz_hz"))
+    torque_rz = next(r for r in ev.requirements if r.name == "torque_deviation_rz")
     t = table.set_index("direction")
     fmin, fmax = t["corner_freq_hz"].min(), t["corner_freq_hz"].max()
     top = t["corner_freq_hz"].idxmax()
@@ -292,8 +218,8 @@ def _paper_summary(design, table, sens, m4, m5, ev):
     lines = [
         "# Paper reproduction: frequency-domain results (seed paper Sect. 3.2, Figs. 4-5)",
         "",
-        "All numbers below were computed by `vipopt run studies/paper_reproduction.toml` from",
-        "`studies/paper_design.toml`; the paper's values are quoted from its Section 3.2.",
+        f"All numbers below were computed by `vipopt run {study.path.name}` from",
+        f"`{study.design_path.name}`; the paper's values are quoted from its Section 3.2.",
         "",
         "## Corner frequencies (arrays rigid, as in the paper)",
         "",
@@ -305,16 +231,16 @@ def _paper_summary(design, table, sens, m4, m5, ev):
     ]
     for d in DIRECTIONS:
         r = t.loc[d]
-        paper = "11.5" if d == "rz" else "in 6.83-11.5"
+        paper = f"{p_rz:g}" if d == "rz" else f"in {p_min:g}-{p_max:g}"
         lines.append(f"| {d} | {r.corner_freq_hz:.3f} | {r.mode_natural_freq_hz:.3f} | "
                      f"{r.peak_transmissibility_at_corner:.3f} | {paper} |")
     lines += [
         "",
         f"Ours: {fmin:.2f}-{fmax:.2f} Hz, highest in {top} ({t.loc[top, 'corner_freq_hz']:.2f} Hz). "
-        f"Paper: 6.83-11.5 Hz, highest in theta_z (11.5 Hz).",
+        f"Paper: {p_min:g}-{p_max:g} Hz, highest in theta_z ({p_rz:g} Hz).",
         "",
         f"- **theta_z** comes out at {t.loc['rz', 'corner_freq_hz']:.2f} Hz "
-        f"({100 * (t.loc['rz', 'corner_freq_hz'] / 11.5 - 1):+.1f} % against 11.5 Hz); its undamped",
+        f"({100 * (t.loc['rz', 'corner_freq_hz'] / p_rz - 1):+.1f} % against {p_rz:g} Hz); its undamped",
         f"  mode is at {nat['rz']:.2f} Hz. The theta_z mode depends only on k, the cubic geometry and",
         "  I_p,zz and I_b,zz, all printed in the paper: the sensitivity table shows that neither the",
         "  payload mass-centre height nor r_db moves it "
@@ -340,12 +266,13 @@ def _paper_summary(design, table, sens, m4, m5, ev):
     ]
     for d in DIRECTIONS:
         r = t.loc[d]
-        lines.append(f"| {d} | {r.peak_transmissibility_above_100hz:.4f} | {r.attenuation_above_100hz_pct:.1f} | >= 90 % |")
+        lines.append(f"| {d} | {r.peak_transmissibility_above_100hz:.4f} | {r.attenuation_above_100hz_pct:.1f} | "
+                     f">= {100 * (1 - paper_value('max_transmissibility_above_100hz')):g} % |")
     lines += [
         "",
         _isolation_comment(t),
         "",
-        "## Fig. 4: theta_z against the arrays' fundamental frequency (damping 0.7 %)",
+        f"## Fig. 4: theta_z against the arrays' fundamental frequency (design: {array_summary(design)})",
         "",
         "| array fundamental (Hz) | torque deviation below 2 Hz | at (Hz) | max |G_zz| below 2 Hz | peak above 100 Hz |",
         "|---|---|---|---|---|",
@@ -359,14 +286,16 @@ def _paper_summary(design, table, sens, m4, m5, ev):
         "the lower the arrays' frequencies, the more of them fall inside the 2 Hz control band. The",
         "isolation above 100 Hz does not depend on the arrays.",
         "",
-        f"With the paper's own choice (1.02 Hz, 0.7 %) the theta_z deviation below 2 Hz is "
-        f"{ev.torque_deviations['rz'].deviation:.3f} at {ev.torque_deviations['rz'].freq_hz:.3f} Hz: the coupled",
-        "array mode lies inside the control band, so with vipopt's default tolerance of 0.1 the",
-        "paper design does **not** meet the 'unaffected torque' requirement. The paper calls the",
+        f"With the design's own arrays ({array_summary(design)}) the theta_z deviation below "
+        f"{design.requirements.torque_band_max_hz:g} Hz is "
+        f"{ev.torque_deviations['rz'].deviation:.3f} at {ev.torque_deviations['rz'].freq_hz:.3f} Hz;",
+        ("so with the tolerance of " f"{req.max_torque_deviation:g} this design "
+         + ("meets" if torque_rz.passed else "does **not** meet") + " the 'unaffected torque' requirement about z."),
+        "The paper calls the",
         "influence 'small' at high array frequency without giving a tolerance; the tolerance is a",
         "requirement input (`requirements.max_torque_deviation`).",
         "",
-        "## Fig. 5: theta_z at 1 Hz against array damping",
+        "## Fig. 5: theta_z against array damping",
         "",
         "| array damping ratio | torque deviation below 2 Hz | max |G_zz| below 2 Hz |",
         "|---|---|---|",
@@ -388,21 +317,11 @@ def _paper_summary(design, table, sens, m4, m5, ev):
 
 def _isolation_comment(t):
     peaks = t["peak_transmissibility_above_100hz"]
-    failing = [d for d in DIRECTIONS if peaks[d] > PAPER["max_transmissibility_above_100hz"]]
+    failing = [d for d in DIRECTIONS if peaks[d] > paper_value("max_transmissibility_above_100hz")]
     worst = peaks.idxmax()
     text = ("Every direction meets the paper's requirement. " if not failing else
             f"Directions failing the paper's requirement: {', '.join(failing)}. ")
-    text += f"{worst} has the least margin ({peaks[worst]:.4f} against 0.1)."
+    text += f"{worst} has the least margin ({peaks[worst]:.4f} against {paper_value('max_transmissibility_above_100hz'):g})."
     return text
 
 
-register("paper_reproduction", _PAPER_OPTIONS, _run_paper, _validate_freq,
-         "the paper's frequency-domain figures and numbers (Figs. 4-5, corner frequencies)")
-
-
-from . import attitude_study  # noqa: E402,F401  (registers the attitude_loop kind)
-from . import optimize_study  # noqa: E402,F401  (registers the optimize kind)
-from . import montecarlo  # noqa: E402,F401  (registers the montecarlo kind)
-from . import sweep_study  # noqa: E402,F401  (registers the sweep and boundary kinds)
-from . import pareto  # noqa: E402,F401  (registers the pareto kind)
-from . import simulate_study  # noqa: E402,F401  (registers the simulate kind)

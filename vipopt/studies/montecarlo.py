@@ -19,16 +19,20 @@ from functools import partial
 import numpy as np
 import pandas as pd
 
-from .batch import BatchInputs, evaluate_batch
-from .errors import DesignError
-from .parameters import map_chunks
-from .plots import new_figure
+from ..batch import BatchInputs, evaluate_batch
+from ..errors import DesignError
+from ..parameters import map_chunks
+from ..plots import new_figure
+from ..requirements import requirement_set
+from .options import OptionSpec
 from .report import write_csv
-from .study import OptionSpec
 
 __all__ = ["sample_inputs", "run_montecarlo", "plot_montecarlo"]
 
-_OPTIONS = (
+NAME = "montecarlo"
+HELP = "robustness to parameter scatter (probabilities, worst case)"
+
+OPTIONS = (
     OptionSpec("samples", "int", 2000, "positive"),
     OptionSpec("seed", "int", 0, "nonnegative"),
     OptionSpec("array_frequency_rel_sigma", "number", 0.05, "nonnegative"),
@@ -43,10 +47,12 @@ _OPTIONS = (
 )
 
 
-def _validate(o, source, section):
+def parse(o, design, source, section):
+    """Refuse a dask backend without a scheduler address."""
     if o["backend"] == "dask" and not o["scheduler_address"]:
         raise DesignError("expected a scheduler address (for example 'tcp://10.0.0.5:8786') with backend = 'dask', "
                           "found none", source, f"[{section}] scheduler_address")
+    return o
 
 
 def sample_inputs(design, n, seed=0, array_frequency_rel_sigma=0.05, array_damping_rel_sigma=0.3,
@@ -100,19 +106,7 @@ def run_montecarlo(design, inputs, backend="serial", chunk=256, workers=0, sched
     return table
 
 
-def _value_columns(req):
-    out = []
-    for d in req.isolation_directions:
-        out.append((f"isolation_{d}", f"isolation_peak_{d}", req.max_transmissibility, "max"))
-    for d in ("rx", "ry", "rz"):
-        out.append((f"torque_deviation_{d}", f"torque_deviation_{d}", req.max_torque_deviation, "max"))
-    for a in "xyz":
-        out.append((f"gain_margin_{a}", f"gain_margin_db_{a}", req.min_gain_margin_db, "min"))
-    out.append(("closed_loop_spectral_abscissa", "closed_loop_spectral_abscissa_per_s", 0.0, "max"))
-    return out
-
-
-def _run(study, out, quiet):
+def run(study, out, quiet):
     o = study.options
     design = study.design
     inputs = sample_inputs(design, o["samples"], o["seed"], o["array_frequency_rel_sigma"], o["array_damping_rel_sigma"],
@@ -120,12 +114,14 @@ def _run(study, out, quiet):
     table = run_montecarlo(design, inputs, o["backend"], o["chunk"], o["workers"], o["scheduler_address"], quiet)
     write_csv(table, out / "samples.csv")
     rows = []
-    for name, col, limit, kind in _value_columns(design.requirements):
-        ok = table[f"pass_{name}"].to_numpy(bool)
-        vals = table[col].to_numpy(float)
-        k = int(np.nanargmax(vals) if kind == "max" else np.nanargmin(np.where(np.isnan(vals), np.inf, vals)))
-        rows.append({"requirement": name, "probability_met": ok.mean(), "limit": limit,
-                     "worst_value": vals[k], "worst_sample": int(table["sample"].iloc[k]),
+    for r in requirement_set(design.requirements):
+        ok = table[r.pass_column].to_numpy(bool)
+        slack = table[r.slack_column].to_numpy(float)
+        k = int(np.nanargmin(np.where(np.isnan(slack), np.inf, slack)))  # the smallest slack is the worst
+        vals = table[r.column].to_numpy(float)
+        limit = r.upper if np.isfinite(r.upper) else r.lower
+        rows.append({"requirement": r.name, "unit": r.unit or "1", "probability_met": ok.mean(), "limit": limit,
+                     "worst_value": vals[k], "worst_slack": slack[k], "worst_sample": int(table["sample"].iloc[k]),
                      "median_value": float(np.nanmedian(vals))})
     prob = pd.DataFrame(rows)
     write_csv(prob, out / "probabilities.csv")
@@ -153,9 +149,9 @@ def plot_montecarlo(table, meta, out):
     """Histograms of the three critical quantities, from the samples table."""
     lim = meta["limits"]
     fig, axes = new_figure(1, 3, figsize=(14, 4))
-    for ax, (col, limit, label) in zip(axes, (("isolation_peak_rz", lim["max_transmissibility"], "peak |G_rz| above 100 Hz"),
-                                              ("torque_deviation_rz", lim["max_torque_deviation"], "theta_z torque deviation below 2 Hz"),
-                                              ("gain_margin_db_y", lim["min_gain_margin_db"], "gain margin, y axis (dB)"))):
+    for ax, (col, limit, label) in zip(axes, (("isolation_rz", lim["max_transmissibility"], "peak |G_rz| in the isolation band"),
+                                              ("torque_deviation_rz", lim["max_torque_deviation"], "theta_z torque deviation in the torque band"),
+                                              ("gain_margin_y_db", lim["min_gain_margin_db"], "gain margin, y axis (dB)"))):
         vals = table[col].to_numpy(float)
         vals = vals[np.isfinite(vals)]
         ax.hist(vals, bins=40, color="C0", alpha=0.8)
@@ -168,15 +164,6 @@ def plot_montecarlo(table, meta, out):
     return ["montecarlo.png"]
 
 
-def _replot(out, run):
-    return plot_montecarlo(pd.read_csv(out / "samples.csv"), run, out)
-
-
-def _register():
-    from .studies import register
-
-    register("montecarlo", _OPTIONS, _run, _validate, "robustness to parameter scatter (probabilities, worst case)",
-             plot=_replot)
-
-
-_register()
+def replot(out, run_info):
+    """Redraw the histograms from samples.csv."""
+    return plot_montecarlo(pd.read_csv(out / "samples.csv"), run_info, out)

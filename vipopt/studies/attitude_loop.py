@@ -14,26 +14,39 @@ import warnings
 import numpy as np
 import pandas as pd
 
-from .analysis import torque_deviations
-from .boundary import lower_threshold
-from .design import AXES
-from .margins import AttitudeLoop
-from .plots import new_figure
-from .report import write_csv
-from .study import OptionSpec, require_increasing
-from .structure import build_model
+from ..analysis import torque_deviations
+from ..boundary import lower_threshold
+from ..design import AXES
+from ..errors import DesignError
+from ..margins import AttitudeLoop
+from ..plots import new_figure
+from ..structure import build_model
+from .options import OptionSpec, require_increasing
+from .paper import paper_value
+from .paper_reproduction import array_summary
+from .report import progress, write_csv
 
-__all__ = ["PAPER_TABLE1"]
+__all__ = ["paper_table1"]
 
-#: Table 1 of the seed paper: gain margin (dB), phase margin (deg), bandwidth (Hz).
-PAPER_TABLE1 = {
-    "x": (16.3, 72.6, 0.480),
-    "y": (14.5, 74.0, 0.540),
-    "z": (23.7, 73.6, 0.525),
-}
+NAME = "attitude_loop"
+HELP = "Table 1 margins, Fig. 6, array-damping thresholds and feasibility map, both loop plants"
+
 LOOP_MODELS = ("cascade", "coupled")
 
-_OPTIONS = (
+
+def paper_table1(axis):
+    """Table 1 of the seed paper for one axis: gain margin (dB), phase margin (deg), bandwidth (Hz)."""
+    return tuple(paper_value(f"table1_{q}_{axis}_{u}") for q, u in
+                 (("gain_margin", "db"), ("phase_margin", "deg"), ("bandwidth", "hz")))
+
+
+def _fundamental_hz(design):
+    """The design's lowest array mode (Hz); NaN without arrays."""
+    freqs = [float(np.min(a.frequencies_hz)) for a in design.arrays if a.mode_count]
+    return min(freqs) if freqs else math.nan
+
+
+OPTIONS = (
     OptionSpec("fig6_damping_min", "number", 1e-4, "unit_interval"),
     OptionSpec("fig6_damping_max", "number", 0.02, "unit_interval"),
     OptionSpec("fig6_points", "int", 41, "positive"),
@@ -49,23 +62,20 @@ _OPTIONS = (
 )
 
 
-def _validate(o, source, section):
+def parse(o, design, source, section):
+    """Refuse reversed ranges and non-positive damping on a log scale."""
     require_increasing(o, "fig6_damping_min", "fig6_damping_max", source, section)
     require_increasing(o, "damping_search_min", "damping_search_max", source, section)
     require_increasing(o, "map_fundamental_min_hz", "map_fundamental_max_hz", source, section)
     require_increasing(o, "map_damping_min", "map_damping_max", source, section)
     for key in ("fig6_damping_min", "damping_search_min", "map_damping_min"):
         if o[key] <= 0:
-            from .errors import DesignError
-
             raise DesignError(f"expected a positive damping ratio (log scale), found {o[key]!r}", source,
                               f"[{section}] {key}")
-
-
-def _progress(iterable, quiet, desc, total=None):
-    from tqdm import tqdm
-
-    return tqdm(iterable, desc=desc, total=total, disable=quiet, leave=False)
+    if not design.arrays:
+        raise DesignError("expected a design with flexible arrays (the study varies their damping), found none",
+                          source, "[study] design")
+    return o
 
 
 class _Predicates:
@@ -95,7 +105,7 @@ class _Predicates:
 def _thresholds(design, fundamentals, o, quiet):
     rows = []
     items = [(f0, lm) for f0 in fundamentals for lm in LOOP_MODELS]
-    for f0, lm in _progress(items, quiet, "damping thresholds"):
+    for f0, lm in progress(items, quiet, "damping thresholds"):
         p = _Predicates(design, f0, lm)
         lo, hi = o["damping_search_min"], o["damping_search_max"]
         st = lower_threshold(p.stable, lo, hi)
@@ -116,7 +126,7 @@ def _table1(design):
         loop = AttitudeLoop(design, loop_model=lm)
         stable = loop.is_stable()
         for axis, m in loop.all_margins().items():
-            gm_p, pm_p, bw_p = PAPER_TABLE1[axis]
+            gm_p, pm_p, bw_p = paper_table1(axis)
             rows.append({"loop_model": lm, "axis": axis, "gain_margin_db": m.gain_margin_db,
                          "paper_gain_margin_db": gm_p, "phase_margin_deg": m.phase_margin_deg,
                          "paper_phase_margin_deg": pm_p, "bandwidth_hz": m.bandwidth_hz, "paper_bandwidth_hz": bw_p,
@@ -160,7 +170,7 @@ def _fig6(design, o, quiet):
     zetas = np.geomspace(o["fig6_damping_min"], o["fig6_damping_max"], o["fig6_points"])
     rows = []
     items = [(lm, z) for lm in LOOP_MODELS for z in zetas]
-    for lm, z in _progress(items, quiet, "Fig. 6 scan"):
+    for lm, z in progress(items, quiet, "Fig. 6 scan"):
         loop = AttitudeLoop(design.with_arrays(damping_ratio=z), loop_model=lm)
         stable = loop.is_stable()
         for axis, m in loop.all_margins(points=600).items():
@@ -176,7 +186,7 @@ def _map(design, o, quiet):
     rows = []
     items = [(f0, z) for f0 in f0s for z in zetas]
     gm_min = design.requirements.min_gain_margin_db
-    for f0, z in _progress(items, quiet, "feasibility map"):
+    for f0, z in progress(items, quiet, "feasibility map"):
         d = design.with_arrays(fundamental_hz=f0, damping_ratio=z)
         model = build_model(d)
         tq = max(v.deviation for v in torque_deviations(model, design.requirements.torque_band_max_hz).values())
@@ -208,18 +218,19 @@ def _participation_sensitivity(design, o):
     """Cascade threshold against the arrays' modal participation and r_db."""
     rows = []
     lo, hi = o["damping_search_min"], o["damping_search_max"]
+    f0 = _fundamental_hz(design)
     for factor in (0.5, 1.0, 1.5):
         arrays = tuple(dataclasses.replace(a, mass_kg=a.mass_kg * factor) for a in design.arrays)
         d = design.replace(arrays=arrays)
-        p = _Predicates(d, 1.02, "cascade")
+        p = _Predicates(d, f0, "cascade")
         rows.append({"input": "array modal participation factor (mass scale)", "value": factor,
                      "cascade_min_damping_for_stability": lower_threshold(p.stable, lo, hi).value,
-                     "coupled_min_damping_for_stability": lower_threshold(_Predicates(d, 1.02, "coupled").stable, lo, hi).value})
+                     "coupled_min_damping_for_stability": lower_threshold(_Predicates(d, f0, "coupled").stable, lo, hi).value})
     for rz in (0.0, 0.75, 1.5):
         d = design.replace(bus=dataclasses.replace(design.bus, base_platform_offset_m=np.array([0.0, 0.0, rz])))
         rows.append({"input": "bus.base_platform_offset_m[z] (m)", "value": rz,
-                     "cascade_min_damping_for_stability": lower_threshold(_Predicates(d, 1.02, "cascade").stable, lo, hi).value,
-                     "coupled_min_damping_for_stability": lower_threshold(_Predicates(d, 1.02, "coupled").stable, lo, hi).value})
+                     "cascade_min_damping_for_stability": lower_threshold(_Predicates(d, f0, "cascade").stable, lo, hi).value,
+                     "coupled_min_damping_for_stability": lower_threshold(_Predicates(d, f0, "coupled").stable, lo, hi).value})
     return pd.DataFrame(rows)
 
 
@@ -231,8 +242,8 @@ def _xy_sensitivity(design):
                                payload=dataclasses.replace(design.payload, mass_centre_offset_m=np.array([0.0, 0.0, cz])))
             m = AttitudeLoop(d, loop_model="cascade").all_margins()
             rows.append({"r_db_z_m": rz, "payload_mass_centre_z_m": cz,
-                         **{f"gain_margin_db_{a}": m[a].gain_margin_db for a in AXES},
-                         **{f"bandwidth_hz_{a}": m[a].bandwidth_hz for a in AXES}})
+                         **{f"gain_margin_{a}_db": m[a].gain_margin_db for a in AXES},
+                         **{f"bandwidth_{a}_hz": m[a].bandwidth_hz for a in AXES}})
     return pd.DataFrame(rows)
 
 
@@ -255,7 +266,7 @@ def _plot_fig6(fig6, design, path):
         ax.grid(True, which="both", alpha=0.3)
     axes[0].set_ylabel("gain margin (dB)")
     axes[0].legend(fontsize=8)
-    fig.suptitle("Fig. 6: gain margin against array damping (arrays at 1.02 Hz)")
+    fig.suptitle(f"Fig. 6: gain margin against array damping (arrays' fundamental {_fundamental_hz(design):.3g} Hz)")
     fig.savefig(path, dpi=130)
 
 
@@ -302,9 +313,9 @@ def _plot_plant_phase(pp, path):
     fig.savefig(path, dpi=130)
 
 
-def _run(study, out, quiet):
+def run(study, out, quiet):
     design, o = study.design, study.options
-    steps = _progress(range(7), quiet, "attitude study", total=7)
+    steps = progress(range(7), quiet, "attitude study", total=7)
     table1 = _table1(design)
     write_csv(table1, out / "table1_margins.csv")
     steps.update()
@@ -333,7 +344,7 @@ def _run(study, out, quiet):
     xy = _xy_sensitivity(design)
     write_csv(xy, out / "table1_xy_sensitivity.csv")
     steps.update()
-    (out / "summary.md").write_text(_summary(design, table1, comparison, thresholds, pp, sens, xy))
+    (out / "summary.md").write_text(_summary(study, table1, comparison, thresholds, pp, sens, xy))
     steps.update()
     steps.close()
     return {}
@@ -347,13 +358,25 @@ def _fmt(v, spec=".3g"):
     return format(v, spec)
 
 
-def _summary(design, table1, comparison, thresholds, pp, sens, xy):
+def _gains(values):
+    v = np.asarray(values, float)
+    return f"{v[0]:g}" if np.all(v == v[0]) else "/".join(f"{x:g}" for x in v)
+
+
+def _summary(study, table1, comparison, thresholds, pp, sens, xy):
+    design = study.design
+    ctrl = design.controller
     gm_req = design.requirements.min_gain_margin_db
+    gm_z_paper = paper_value("table1_gain_margin_z_db")
+    f0 = _fundamental_hz(design)
+    r_db = design.bus.base_platform_offset_m
+    c_p = design.payload.mass_centre_offset_m
     lines = [
         "# Attitude loop: Table 1, Fig. 6 and the array-damping thresholds",
         "",
-        "Computed by `vipopt run studies/attitude_loop.toml` from `studies/paper_design.toml`",
-        "(K_p = 2000, K_i = 0.1, K_d = 3200 on every axis; arrays 1.02/4.86/6.35 Hz, 0.7 %).",
+        f"Computed by `vipopt run {study.path.name}` from `{study.design_path.name}`",
+        f"(K_p = {_gains(ctrl.proportional_gain_n_m_per_rad)}, K_i = {_gains(ctrl.integral_gain_n_m_per_rad_s)}, "
+        f"K_d = {_gains(ctrl.derivative_gain_n_m_s_per_rad)}; {array_summary(design)}).",
         "Margins are loop-at-a-time (loop broken at one axis's actuator, the other two closed),",
         "from the exact state-space frequency response with every crossing refined to machine",
         "precision. Two plants: **cascade** (rigid bus driven by the VIP's transmitted torque,",
@@ -373,8 +396,8 @@ def _summary(design, table1, comparison, thresholds, pp, sens, xy):
     cz = t.loc[("cascade", "z")]
     lines += [
         "",
-        f"- **z axis, cascade:** GM {cz.gain_margin_db:.2f} dB against the paper's 23.7 dB "
-        f"({cz.gain_margin_db - 23.7:+.2f} dB). The z phase crossover is at {cz.phase_crossover_hz:.2f} Hz, by",
+        f"- **z axis, cascade:** GM {cz.gain_margin_db:.2f} dB against the paper's {gm_z_paper:g} dB "
+        f"({cz.gain_margin_db - gm_z_paper:+.2f} dB). The z phase crossover is at {cz.phase_crossover_hz:.2f} Hz, by",
         "  the theta_z isolator resonance, so the z gain margin is set by k, c, I_p,zz, I_b,zz and the",
         "  joint-plane separation h (not printed; vipopt takes the cubic value), and by the PID's",
         "  unfiltered derivative, which keeps |L| ~ K_d / (I w) up to that frequency.",
@@ -393,13 +416,15 @@ def _summary(design, table1, comparison, thresholds, pp, sens, xy):
         "|---|---|---|---|---|",
     ]
     for _, r in xy.iterrows():
-        lines.append(f"| {r.r_db_z_m:.3f} | {r.payload_mass_centre_z_m:+.2f} | {r.gain_margin_db_x:.2f} | "
-                     f"{r.gain_margin_db_y:.2f} | {r.gain_margin_db_z:.2f} |")
+        lines.append(f"| {r.r_db_z_m:.3f} | {r.payload_mass_centre_z_m:+.2f} | {r.gain_margin_x_db:.2f} | "
+                     f"{r.gain_margin_y_db:.2f} | {r.gain_margin_z_db:.2f} |")
     lines += [
         "",
-        "  The paper's 16.3/14.5 dB need a short lever arm (r_db near 0, mass centre at or below the",
-        "  joint plane). vipopt keeps its argued defaults (r_db = 0.75 m, c_p = 0) and does not tune",
-        "  them to the table; with them the paper design's y margin is close to the 6 dB minimum.",
+        f"  The paper's {paper_value('table1_gain_margin_x_db'):g}/{paper_value('table1_gain_margin_y_db'):g} dB "
+        "need a short lever arm (r_db near 0, mass centre at or below the",
+        f"  joint plane). This design has r_db,z = {r_db[2]:g} m and c_p,z = {c_p[2]:g} m; vipopt does not tune",
+        f"  them to the table. With them the y margin is {t.loc[('coupled', 'y')].gain_margin_db:.2f} dB (coupled) "
+        f"against the {gm_req:g} dB minimum.",
         "",
         "## python-control on the same loops",
         "",
@@ -433,12 +458,14 @@ def _summary(design, table1, comparison, thresholds, pp, sens, xy):
         lines.append(f"| {r.array_fundamental_hz:g} | {r.loop_model} | {cell(r.min_damping_for_stability, r.stability_status)} | "
                      f"{cell(r.min_damping_for_gain_margin, r.gain_margin_status)} | "
                      f"{cell(r.min_damping_for_torque_band, r.torque_band_status)} |")
-    row = thresholds[(thresholds.array_fundamental_hz == 1.02) & (thresholds.loop_model == "cascade")]
+    row = thresholds[np.isclose(thresholds.array_fundamental_hz, f0) & (thresholds.loop_model == "cascade")]
     lines += [""]
     if len(row):
         r = row.iloc[0]
         lines += [
-            "Paper (Fig. 6, theta_z): unstable below 0.1 %, satisfactory above 0.15 %. Cascade at 1.02 Hz:",
+            f"Paper (Fig. 6, theta_z): unstable below {100 * paper_value('fig6_unstable_below_damping_ratio'):g} %, "
+            f"satisfactory above {100 * paper_value('fig6_satisfactory_above_damping_ratio'):g} %. "
+            f"Cascade at {f0:g} Hz:",
             f"unstable below {_fmt(100 * r.min_damping_for_stability, '.3f')} %, gain margin >= {gm_req:g} dB from "
             f"{_fmt(100 * r.min_damping_for_gain_margin, '.3f')} %.",
             "",
@@ -460,7 +487,8 @@ def _summary(design, table1, comparison, thresholds, pp, sens, xy):
         lines.append(f"- {lm}: plant phase between {ph.min():.1f} and {ph.max():.1f} deg over 0.8-1.6 Hz")
     lines += [
         "",
-        "So the paper's threshold near 0.1 % is a property of the cascade reading. The cascade",
+        f"So the paper's threshold near {100 * paper_value('fig6_unstable_below_damping_ratio'):g} % is a property "
+        "of the cascade reading. The cascade",
         "threshold scales with the arrays' modal participation (`threshold_sensitivity.csv`):",
         "",
         "| input | value | cascade: min damping for stability | coupled |",
@@ -471,7 +499,8 @@ def _summary(design, table1, comparison, thresholds, pp, sens, xy):
                      f"{_fmt(100 * r.coupled_min_damping_for_stability, '.4f')} % |")
     lines += [
         "",
-        "(A value equal to the search minimum, 0.001 %, means stable over the whole search range.)",
+        f"(A value equal to the search minimum, {100 * study.options['damping_search_min']:g} %, means stable over "
+        "the whole search range.)",
         "",
         "**What a designer should take from this.** In the coupled model the arrays' damping is",
         "bound by the unaffected-torque requirement, not by stability: see the torque-band column",
@@ -496,7 +525,7 @@ def _python_control_comment(comparison):
             f"to a transfer function) differs from vipopt on {differs('tf')} of {n} loops (by more than 0.05 dB "
             f"or 0.05 deg); fed with vipopt's exact frequency response on a 1000-point grid (FRD), it differs "
             f"on {differs('frd')} of {n}. The transfer-function conversion of a 39-state loop loses the "
-            "lightly damped modes in its polynomial coefficients (model-notes.md saw the same), so only the "
+            "lightly damped modes in its polynomial coefficients (docs/model.md, \"python-control\"), so only the "
             "FRD route is trusted, and only as a cross-check: it depends on its grid, vipopt's crossings do "
             "not (tested). python-control picks the gain margin closest to 0 dB in either direction; vipopt "
             "reports the upward margin and the gain-reduction margin separately "
@@ -515,18 +544,9 @@ def _coupled_comment(thresholds, gm_req):
         if r.gain_margin_status == "found":
             gm_parts.append(f"{r.array_fundamental_hz:g} Hz: {100 * r.min_damping_for_gain_margin:.4f} %")
     text = ("The coupled loop: " + "; ".join(parts) + ". Where it has a stability threshold at all "
-            "(see feasibility_boundaries.csv) it lies well below the paper's 0.1 %.")
+            "(see feasibility_boundaries.csv) it lies well below the paper's "
+            f"{100 * paper_value('fig6_unstable_below_damping_ratio'):g} %.")
     if gm_parts:
         text += (f" Its gain-margin threshold ({gm_req:g} dB) is " + "; ".join(gm_parts) + "; it is set by "
                  "the x/y loops at the arrays' higher modes (see the coupled panel of Fig. 6), not by theta_z.")
     return text
-
-
-def _register():
-    from .studies import register
-
-    register("attitude_loop", _OPTIONS, _run, _validate,
-             "Table 1 margins, Fig. 6, array-damping thresholds and feasibility map, both loop plants")
-
-
-_register()

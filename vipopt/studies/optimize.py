@@ -10,27 +10,29 @@
     [optimize.variables.strut_stiffness_n_per_m]
     lower = 2e4
     upper = 1e6
-    scale = "log"                          # or "linear"
-    per_strut = false
+
+(:mod:`vipopt.studies.variables` reads the variable tables.)
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pandas as pd
 
-from .errors import DesignError
-from .optimize import OBJECTIVES, VARIABLES, CoDesignProblem, DesignVariable
-from .plots import new_figure
-from .report import write_csv
-from .requirements import evaluate
-from .study import OptionSpec
+from ..design import design_to_toml
+from ..optimize import OBJECTIVES, CoDesignProblem
+from ..plots import new_figure
+from ..requirements import evaluate
+from .options import OptionSpec
+from .report import progress, write_csv
+from .variables import parse_codesign_options
 
-__all__ = ["variables_from_table"]
+__all__ = ["plot_convergence", "base_label"]
 
-_OPTIONS = (
+NAME = "optimize"
+HELP = "constrained co-design with IPOPT (multi-start, exact re-check)"
+
+OPTIONS = (
     OptionSpec("objective", "string", "min_isolation_peak", choices=tuple(OBJECTIVES)),
     OptionSpec("starts", "int", 3, "positive"),
     OptionSpec("seed", "int", 0, "nonnegative"),
@@ -39,102 +41,35 @@ _OPTIONS = (
     OptionSpec("spare_slots", "int", 6, "nonnegative"),
     OptionSpec("variables", "table", None),
 )
-_VAR_KEYS = ("lower", "upper", "scale", "per_strut")
+parse = parse_codesign_options
 
 
-def variables_from_table(table, source, section):
-    """DesignVariable objects from ``[<section>.variables.<name>]`` tables, validated."""
-    if not table:
-        raise DesignError(f"expected at least one table [{section}.variables.<name>] with <name> from "
-                          f"{', '.join(VARIABLES)}", source, f"[{section}] variables")
-    out = []
-    for name, spec in table.items():
-        key = f"[{section}.variables.{name}]"
-        if name not in VARIABLES:
-            raise DesignError(f"unknown design variable; expected one of {', '.join(VARIABLES)}", source, key)
-        if not isinstance(spec, dict):
-            raise DesignError(f"expected a table with {', '.join(_VAR_KEYS)}, found {spec!r}", source, key)
-        for k in spec:
-            if k not in _VAR_KEYS:
-                raise DesignError(f"unknown key; allowed keys are {', '.join(_VAR_KEYS)}", source, f"{key} {k}")
-        for k in ("lower", "upper"):
-            v = spec.get(k)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise DesignError(f"expected a finite number, found {v!r}", source, f"{key} {k}")
-        lo, hi = float(spec["lower"]), float(spec["upper"])
-        if not lo < hi:
-            raise DesignError(f"expected lower < upper, found {lo!r} >= {hi!r}", source, f"{key} upper")
-        scale = spec.get("scale", "log")
-        if scale not in ("log", "linear"):
-            raise DesignError(f"expected 'log' or 'linear', found {scale!r}", source, f"{key} scale")
-        if scale == "log" and lo <= 0:
-            raise DesignError(f"expected a positive lower bound on a log scale, found {lo!r}", source, f"{key} lower")
-        if name == "array_damping_ratio" and not (0 <= lo and hi <= 1):
-            raise DesignError(f"expected bounds within [0, 1], found [{lo!r}, {hi!r}]", source, f"{key} lower")
-        per = spec.get("per_strut", False)
-        if not isinstance(per, bool) or (per and not name.startswith("strut_")):
-            raise DesignError(f"expected true or false (true only for strut variables), found {per!r}",
-                              source, f"{key} per_strut")
-        out.append(DesignVariable(name, lo, hi, scale, per))
-    return out
-
-
-def check_codesign_design(design, variables, source, section):
-    """Refuse a base design or variable bounds that the co-design model cannot represent.
-
-    The symbolic model gives every array mode one damping ratio, so the base design's arrays
-    must share one; the bounds must be values the design file accepts.
-    """
-    from .parameters import validate_value
-
-    if design.arrays:
-        zetas = np.concatenate([np.asarray(a.damping_ratio, float) for a in design.arrays])
-        if not np.all(zetas == zetas[0]):
-            raise DesignError(f"expected one damping ratio for every array mode (the co-design model varies one), "
-                              f"found {sorted(set(zetas.tolist()))}", source, f"[{section}]")
-    elif any(v.name.startswith("array_") for v in variables):
-        raise DesignError("the design has no arrays to vary", source, f"[{section}.variables]")
-    for v in variables:
-        for bound in ("lower", "upper"):
-            validate_value(design, v.name, getattr(v, bound), source, f"[{section}.variables.{v.name}] {bound}")
-
-
-def validate_codesign_options(options, source, section):
-    """The variables of an ``optimize`` or ``pareto`` table, checked against the design and objective."""
-    options["_variables"] = variables_from_table(options["variables"], source, section)
-    check_codesign_design(options["_design"], options["_variables"], source, section)
-    names = [v.name for v in options["_variables"]]
-    need = {"min_array_fundamental": "array_fundamental_hz", "min_array_damping": "array_damping_ratio",
-            "min_strut_stiffness": "strut_stiffness_n_per_m"}.get(options["objective"])
-    if need and need not in names:
-        raise DesignError(f"objective {options['objective']!r} needs the variable {need}, found {', '.join(names)}",
-                          source, f"[{section}] objective")
-
-
-_validate = validate_codesign_options
-
-
-def _requirement_rows(ev_paper, ev_opt):
+def _requirement_rows(base_label, ev_base, ev_opt):
+    """Every requirement at the base design (columns named after its file) and at the optimum."""
     rows = []
-    for a, b in zip(ev_paper.requirements, ev_opt.requirements):
-        rows.append({"requirement": a.name, "lower": a.lower, "upper": a.upper,
-                     "paper_value": a.value, "paper_slack": a.slack, "paper_passed": a.passed,
+    for a, b in zip(ev_base.requirements, ev_opt.requirements):
+        rows.append({"requirement": a.name, "group": a.group, "unit": a.unit or "1", "lower": a.lower, "upper": a.upper,
+                     f"{base_label}_value": a.value, f"{base_label}_slack": a.slack,
+                     f"{base_label}_passed": a.passed,
                      "optimum_value": b.value, "optimum_slack": b.slack, "optimum_passed": b.passed})
     return pd.DataFrame(rows)
 
 
-def _run(study, out, quiet):
-    from tqdm import tqdm
+def base_label(study):
+    """The base design's name in tables and summaries: its file's stem."""
+    return study.design_path.stem
 
+
+def run(study, out, quiet):
     o = study.options
     design = study.design
     pm = o["min_phase_margin_deg"] or None
-    problem = CoDesignProblem(design, o["_variables"], o["objective"], min_phase_margin_deg=pm,
+    problem = CoDesignProblem(design, o["variables"], o["objective"], min_phase_margin_deg=pm,
                               gain_margin_band_min_hz=o["gain_margin_band_min_hz"], spare_slots=o["spare_slots"])
     lo, hi = problem.bounds()
     rng = np.random.default_rng(o["seed"])
     starts = [problem.scaled_start()] + [lo + rng.uniform(0.1, 0.9, len(lo)) * (hi - lo) for _ in range(o["starts"] - 1)]
-    results = [problem.solve(z0, start=i) for i, z0 in enumerate(tqdm(starts, desc="starts", disable=quiet, leave=False))]
+    results = [problem.solve(z0, start=i) for i, z0 in enumerate(progress(starts, quiet, "starts"))]
     sign = -1.0 if o["objective"] == "max_min_gain_margin" else 1.0
     feasible = [r for r in results if r.feasible]
     best = min(feasible, key=lambda r: sign * r.objective) if feasible else None
@@ -154,10 +89,10 @@ def _run(study, out, quiet):
         rows.append(row)
     table = pd.DataFrame(rows)
     write_csv(table, out / "optimum.csv")
-    ev_paper = evaluate(design)
+    ev_base = evaluate(design)
     chosen = best or results[0]
     ev_opt = evaluate(chosen.design)
-    comparison = _requirement_rows(ev_paper, ev_opt)
+    comparison = _requirement_rows(base_label(study), ev_base, ev_opt)
     write_csv(comparison, out / "requirements_comparison.csv")
     write_csv(pd.DataFrame(chosen.smooth_constraints), out / "smooth_constraints.csv")
     (out / "optimum_design.toml").write_text(_design_toml(chosen.design))
@@ -195,13 +130,12 @@ def plot_convergence(history, meta, out):
     return ["convergence.png"]
 
 
-def _replot(out, run):
-    return plot_convergence(pd.read_csv(out / "convergence.csv"), run, out)
+def replot(out, run_info):
+    """Redraw the convergence figure from convergence.csv."""
+    return plot_convergence(pd.read_csv(out / "convergence.csv"), run_info, out)
 
 
 def _design_toml(design):
-    from .design import design_to_toml
-
     return design_to_toml(design, "# Optimum of the co-design study (vipopt run); every value written out.")
 
 
@@ -225,22 +159,16 @@ def _summary(study, problem, results, best, comparison):
     else:
         lines += ["Optimum: " + ", ".join(f"{k} = {np.round(v, 6) if np.ndim(v) else f'{v:.6g}'}" for k, v in best.values.items()),
                   "", f"Active requirements at the optimum (exact): {', '.join(best.active) or 'none'}.", ""]
-    lines += ["## Every requirement, paper design against the optimum (exact checks)", "",
-              "| requirement | bounds | paper | pass | optimum | pass |", "|---|---|---|---|---|---|"]
+    label = base_label(study)
+    lines += [f"## Every requirement, base design `{study.design_path.name}` against the optimum (exact checks)", "",
+              "Slack: distance to the binding bound, positive when met.", "",
+              f"| requirement | bounds | {label} | slack | pass | optimum | slack | pass |",
+              "|---|---|---|---|---|---|---|---|"]
     for _, r in comparison.iterrows():
-        lines.append(f"| {r.requirement} | [{r.lower:g}, {r.upper:g}] | {r.paper_value:.5g} | {'yes' if r.paper_passed else 'NO'} | "
-                     f"{r.optimum_value:.5g} | {'yes' if r.optimum_passed else 'NO'} |")
+        lines.append(f"| {r.requirement} | [{r.lower:g}, {r.upper:g}] | {r[label + '_value']:.5g} | "
+                     f"{r[label + '_slack']:.4g} | {'yes' if r[label + '_passed'] else 'NO'} | "
+                     f"{r.optimum_value:.5g} | {r.optimum_slack:.4g} | {'yes' if r.optimum_passed else 'NO'} |")
     lines += ["", "The smooth constraints of the last round are in `smooth_constraints.csv`; the optimum",
               "design file is `optimum_design.toml`. Every reported optimum is re-verified with the exact",
               "checks (Hamiltonian band peaks, exact margins, closed-loop eigenvalues).", ""]
     return "\n".join(lines)
-
-
-def _register():
-    from .studies import register
-
-    register("optimize", _OPTIONS, _run, _validate, "constrained co-design with IPOPT (multi-start, exact re-check)",
-             plot=_replot)
-
-
-_register()

@@ -1,0 +1,124 @@
+"""Axes of sweeps and boundaries, and the options of the backend that evaluates their points.
+
+An axis is ``{ parameter, min, max, points, scale }`` (scale ``"log"``, the default, or
+``"linear"``) or ``{ parameter, values = [...] }``; a parameter is a name of
+:func:`vipopt.parameters.parameter_names`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..errors import DesignError
+from ..parameters import check_parameter, validate_value
+from .options import OptionSpec
+
+__all__ = ["Axis", "read_axis", "BACKEND_OPTIONS", "check_backend", "MAX_POINTS"]
+
+BACKEND_OPTIONS = (
+    OptionSpec("backend", "string", "processes", choices=("serial", "processes", "dask")),
+    OptionSpec("workers", "int", 0, "nonnegative"),
+    OptionSpec("scheduler_address", "string", ""),
+    OptionSpec("chunk", "int", 32, "positive"),
+)
+
+_AXIS_KEYS = ("parameter", "min", "max", "points", "scale", "values")
+
+#: Most values on one axis.
+MAX_POINTS = 100_000
+
+
+class Axis:
+    """One swept parameter and its values.
+
+    Attributes
+    ----------
+    parameter : str
+    values : ndarray
+        Sorted, each value once.
+    scale : {"log", "linear"}
+    """
+
+    def __init__(self, parameter, values, scale):
+        self.parameter = parameter
+        self.values = np.asarray(values, float)
+        self.scale = scale
+
+    def __repr__(self):
+        return f"Axis({self.parameter!r}, {len(self.values)} values, {self.scale})"
+
+    def to_json(self):
+        return {"parameter": self.parameter, "values": self.values.tolist(), "scale": self.scale}
+
+
+def _number(spec, key, source, where):
+    v = spec.get(key)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise DesignError(f"expected a finite number, found {v!r}", source, f"{where} {key}")
+    return float(v)
+
+
+def read_axis(spec, source, where, design, need_points=True):
+    """Validate one axis table and return an :class:`Axis`.
+
+    Every value is applied to the design once, so a value the design file would refuse is
+    refused here, naming the study file and the key.
+    """
+    if not isinstance(spec, dict):
+        raise DesignError(f"expected a table with parameter, min, max and points, found {spec!r}", source, where)
+    for k in spec:
+        if k not in _AXIS_KEYS:
+            raise DesignError(f"unknown key; allowed keys are {', '.join(_AXIS_KEYS)}", source, f"{where} {k}")
+    name = check_parameter(spec.get("parameter"), source, f"{where} parameter")
+    scale = spec.get("scale", "log")
+    if scale not in ("log", "linear"):
+        raise DesignError(f"expected 'log' or 'linear', found {scale!r}", source, f"{where} scale")
+    if "values" in spec:
+        vals = spec["values"]
+        if (not isinstance(vals, list) or not vals
+                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in vals)):
+            raise DesignError(f"expected a non-empty list of finite numbers, found {vals!r}", source, f"{where} values")
+        for k in ("min", "max", "points"):
+            if k in spec:
+                raise DesignError("expected either values or min/max/points, found both", source, f"{where} {k}")
+        values = np.unique(np.array(vals, float))  # sorted, each value once
+    else:
+        lo, hi = _number(spec, "min", source, where), _number(spec, "max", source, where)
+        if not lo < hi:
+            raise DesignError(f"expected min < max, found {lo!r} >= {hi!r}", source, f"{where} max")
+        if scale == "log" and lo <= 0:
+            raise DesignError(f"expected a positive min on a log scale, found {lo!r}", source, f"{where} min")
+        if need_points:
+            pts = spec.get("points")
+            if isinstance(pts, bool) or not isinstance(pts, int) or not 2 <= pts <= MAX_POINTS:
+                raise DesignError(f"expected an integer number of points from 2 to {MAX_POINTS}, found {pts!r}",
+                                  source, f"{where} points")
+            values = np.geomspace(lo, hi, pts) if scale == "log" else np.linspace(lo, hi, pts)
+        else:
+            if "points" in spec:
+                raise DesignError("expected no points here (the search is a root-finding, not a grid)", source,
+                                  f"{where} points")
+            values = np.array([lo, hi])
+    if scale == "log" and np.any(values <= 0):
+        raise DesignError(f"expected positive values on a log scale, found {values.min()!r}", source, f"{where} values")
+    if len(values) > MAX_POINTS:
+        raise DesignError(f"expected at most {MAX_POINTS} values, found {len(values)}", source, f"{where} values")
+    if (name.startswith("arrays.") or name in ("array_fundamental_hz", "array_damping_ratio")) and not design.arrays:
+        raise DesignError("the design has no arrays to vary", source, f"{where} parameter")
+    # the checks are bounds on each value, so the ends and a spread of values inside stand for all
+    # (values are sorted and distinct; the ends are always among the checked ones)
+    checked = values[np.unique(np.linspace(0, len(values) - 1, min(len(values), 200)).round().astype(int))]
+    for v in checked:
+        validate_value(design, name, v, source, f"{where} {'values' if 'values' in spec else 'min'}")
+    return Axis(name, values, scale)
+
+
+def check_backend(o, source, section):
+    """Refuse an unusable backend configuration."""
+    if o["workers"] > 1024:
+        raise DesignError(f"expected at most 1024 workers, found {o['workers']}", source, f"[{section}] workers")
+    if o["backend"] == "dask" and not o["scheduler_address"]:
+        raise DesignError("expected a scheduler address (for example 'tcp://10.0.0.5:8786') with backend = 'dask', "
+                          "found none", source, f"[{section}] scheduler_address")

@@ -1,0 +1,67 @@
+"""Study kind ``evaluate``: the requirement table, modes and transmissibility of one design."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from ..analysis import response_grid_hz
+from ..design import DIRECTIONS
+from ..plots import new_figure, plot_transmissibility, transmissibility_limits
+from ..requirements import evaluate
+from ..statespace import frequency_response
+from ..structure import build_model
+from .options import OptionSpec, require_increasing
+from .report import write_csv, write_json
+
+__all__ = ["requirement_table"]
+
+NAME = "evaluate"
+HELP = "requirements, modes and transmissibility of one design"
+
+OPTIONS = (
+    OptionSpec("freq_min_hz", "number", 1e-2, "positive"),
+    OptionSpec("freq_max_hz", "number", 1e3, "positive"),
+    OptionSpec("points", "int", 1500, "positive"),
+)
+
+
+def parse(options, design, source, section):
+    """Refuse a reversed frequency range."""
+    require_increasing(options, "freq_min_hz", "freq_max_hz", source, section)
+    return options
+
+
+def requirement_table(evaluation):
+    """The requirement rows of an evaluation as a DataFrame: name, group, unit, value, bounds,
+    slack (to the binding bound), verdict and the frequency that sets the value."""
+    return pd.DataFrame(
+        [{"requirement": r.name, "group": r.group, "unit": r.unit or "1", "value": r.value, "lower": r.lower,
+          "upper": r.upper, "slack": r.slack, "passed": r.passed, "at_freq_hz": r.freq_hz}
+         for r in evaluation.requirements])
+
+
+def run(study, out, quiet):
+    design, o = study.design, study.options
+    model = build_model(design)
+    ev = evaluate(design, model)
+    write_json(ev.to_json_dict(), out / "evaluation.json")
+    write_csv(requirement_table(ev), out / "requirements.csv")
+    f = response_grid_hz(model, o["freq_min_hz"], o["freq_max_hz"], o["points"])
+    G = np.abs(np.diagonal(frequency_response(model, f), axis1=1, axis2=2))
+    write_csv(pd.DataFrame({"freq_hz": f, **{f"transmissibility_{d}": G[:, i] for i, d in enumerate(DIRECTIONS)}}),
+              out / "transmissibility.csv")
+    fig, ax = new_figure()
+    for i, d in enumerate(DIRECTIONS):
+        plot_transmissibility(f, G[:, i], ax, label=d, limits=transmissibility_limits(design.requirements) if i == 0 else None)
+    ax.legend(ncol=3)
+    ax.set_title(f"{study.name}: transmissibility, every direction")
+    fig.savefig(out / "transmissibility.png", dpi=130)
+    lines = [f"# {study.name}", "", f"Design: `{study.design_path.name}`. Feasible: **{ev.feasible}**.", "",
+             "Slack: the distance to the bound that binds (positive when met), in the requirement's unit.", "",
+             "| requirement | value | unit | lower | upper | slack | pass | at (Hz) |", "|---|---|---|---|---|---|---|---|"]
+    for r in ev.requirements:
+        lines.append(f"| {r.name} | {r.value:.5g} | {r.unit or '-'} | {r.lower:.4g} | {r.upper:.4g} | {r.slack:.4g} | "
+                     f"{'yes' if r.passed else 'NO'} | {r.freq_hz:.4g} |")
+    (out / "summary.md").write_text("\n".join(lines) + "\n")
+    return {"feasible": ev.feasible}

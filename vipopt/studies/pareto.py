@@ -1,0 +1,280 @@
+"""Study kind ``pareto``: two-objective fronts by the epsilon-constraint method (IPOPT), with an
+optional NSGA-II comparison. The methods are in :mod:`vipopt.pareto`.
+
+::
+
+    [pareto]
+    objective = "min_isolation_peak"
+    epsilon = "min_gain_margin_db"         # a requirement limit or a design variable
+    epsilon_values = [6.0, 7.0, 8.0]
+    compare_nsga2 = true
+
+    [pareto.variables.strut_stiffness_n_per_m]
+    lower = 2e4
+    upper = 1e6
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+
+import numpy as np
+import pandas as pd
+
+from ..design import design_to_toml
+from ..errors import DesignError
+from ..optimize import OBJECTIVES, CoDesignProblem
+from ..pareto import (EPSILON_QUANTITIES, dominated_count, epsilon_value, finite, gaps_to_front, hypervolume_2d,
+                      minimised, natural_units, nondominated, run_nsga2, solve_front)
+from ..plots import axis_label, new_figure
+from .options import OptionSpec
+from .report import write_csv
+from .variables import parse_codesign_options
+
+__all__ = ["plot_pareto"]
+
+NAME = "pareto"
+HELP = "two-objective fronts by the epsilon-constraint method (IPOPT)"
+
+OPTIONS = (
+    OptionSpec("objective", "string", "min_isolation_peak", choices=tuple(OBJECTIVES)),
+    OptionSpec("epsilon", "string", "min_gain_margin_db", choices=tuple(EPSILON_QUANTITIES)),
+    OptionSpec("epsilon_sense", "string", "", choices=("min", "max")),
+    OptionSpec("epsilon_values", "numbers", None),
+    OptionSpec("starts", "int", 2, "positive"),
+    OptionSpec("seed", "int", 0, "nonnegative"),
+    OptionSpec("compare_nsga2", "bool", False),
+    OptionSpec("nsga2_population", "int", 40, "positive"),
+    OptionSpec("nsga2_min_evaluations", "int", 0, "nonnegative"),
+    OptionSpec("gain_margin_band_min_hz", "number", 0.6, "positive"),
+    OptionSpec("spare_slots", "int", 6, "positive"),
+    OptionSpec("variables", "table", None),
+)
+
+
+def _sense(o):
+    q = EPSILON_QUANTITIES[o["epsilon"]]
+    return q.sense if q.kind == "requirement" else (o["epsilon_sense"] or "min")
+
+
+def parse(o, design, source, section):
+    """The options with ``variables`` parsed (:func:`~vipopt.studies.variables.parse_codesign_options`)
+    and the epsilon quantity checked against the objective and the variables."""
+    o = parse_codesign_options(o, design, source, section)
+    names = [v.name for v in o["variables"]]
+    eps = o["epsilon"]
+    q = EPSILON_QUANTITIES[eps]
+    if OBJECTIVES[o["objective"]].quantity in (eps, q.group):
+        raise DesignError(f"expected an epsilon quantity other than the objective's own, found {eps!r}", source,
+                          f"[{section}] epsilon")
+    kind, fixed = q.kind, q.sense
+    if kind == "requirement" and o["epsilon_sense"] and o["epsilon_sense"] != fixed:
+        raise DesignError(f"expected '{fixed}' or nothing ({eps} is {'maximised' if fixed == 'max' else 'minimised'} "
+                          f"by definition), found {o['epsilon_sense']!r}", source, f"[{section}] epsilon_sense")
+    if kind == "variable":
+        var = next((v for v in o["variables"] if v.name == eps), None)
+        if var is None:
+            raise DesignError(f"epsilon {eps!r} is a design variable; expected [{section}.variables.{eps}], "
+                              f"found {', '.join(names)}", source, f"[{section}] epsilon")
+        if var.per_strut:
+            raise DesignError("expected a shared (not per-strut) variable as the epsilon quantity, found per_strut",
+                              source, f"[{section}.variables.{eps}] per_strut")
+    vals = o["epsilon_values"]
+    if vals is None:
+        raise DesignError("expected a list of epsilon levels, found none", source, f"[{section}] epsilon_values")
+    if len(vals) < 2 or len(set(vals)) != len(vals):
+        raise DesignError(f"expected at least 2 distinct levels, found {vals!r}", source, f"[{section}] epsilon_values")
+    if kind == "variable":
+        bad = [v for v in vals if not var.lower <= v <= var.upper]
+        if bad:
+            raise DesignError(f"expected levels within the variable's bounds [{var.lower:g}, {var.upper:g}], "
+                              f"found {bad[0]!r}", source, f"[{section}] epsilon_values")
+    elif eps != "min_gain_margin_db" and min(vals) <= 0:
+        raise DesignError(f"expected positive limits, found {min(vals)!r}", source, f"[{section}] epsilon_values")
+    if o["compare_nsga2"]:
+        if any(v.per_strut for v in o["variables"]):
+            raise DesignError("expected shared variables for the NSGA-II comparison, found per_strut", source,
+                              f"[{section}] compare_nsga2")
+        try:
+            import pymoo  # noqa: F401
+        except ImportError:
+            raise DesignError("the NSGA-II comparison needs pymoo: pip install 'vipopt[pareto]'", source,
+                              f"[{section}] compare_nsga2") from None
+    return o
+
+
+def _front_table(front, o, objective_column):
+    rows = []
+    eps = o["epsilon"]
+    for level, best, results in front:
+        row = {f"epsilon_{eps}": level}
+        for name, v in best.values.items():
+            row[name] = float(np.mean(v))
+            if np.ndim(v):  # per strut: every strut's value too
+                for i, x in enumerate(np.ravel(v)):
+                    row[f"{name}_{i + 1}"] = float(x)
+        row[objective_column] = best.objective
+        row[EPSILON_QUANTITIES[eps].column] = epsilon_value(eps, best)
+        for r in best.requirements:
+            row[r.requirement.slack_column] = r.slack
+        row["feasible"] = best.feasible
+        row["solver_success"] = best.success
+        row["solver_status"] = best.status
+        row["iterations"] = sum(r.iterations for r in results)
+        row["evaluations"] = sum(r.evaluations for r in results)
+        row["wall_time_s"] = sum(r.wall_time_s for r in results)
+        row["message"] = best.message
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def plot_pareto(front, meta, out, nsga=None):
+    """Draw the front (and the NSGA-II points) from the tables."""
+    obj, eps = meta["objective_column"], meta["epsilon_column"]
+    fig, ax = new_figure(1, 1, figsize=(7.5, 5.2))
+    feas = front["feasible"].to_numpy(bool)
+    nd = front["nondominated"].to_numpy(bool)
+    if nsga is not None and len(nsga):
+        ok = nsga["constraint_violation"].to_numpy(float) <= 0
+        ax.plot(nsga[eps][ok], nsga[obj][ok], ".", color="0.75", ms=3, label="NSGA-II, feasible evaluations")
+        nd2 = nsga["nondominated"].to_numpy(bool)
+        order = np.argsort(nsga[eps][nd2].to_numpy(float))
+        ax.plot(nsga[eps][nd2].to_numpy(float)[order], nsga[obj][nd2].to_numpy(float)[order], "s--", color="C1",
+                ms=4, lw=1, label="NSGA-II front")
+    order = np.argsort(front[eps][nd].to_numpy(float))
+    ax.plot(front[eps][nd].to_numpy(float)[order], front[obj][nd].to_numpy(float)[order], "o-", color="C0",
+            label="epsilon-constraint (IPOPT), non-dominated")
+    other = feas & ~nd
+    if other.any():
+        ax.plot(front[eps][other], front[obj][other], "o", mfc="none", color="C0", label="dominated")
+    if (~feas).any():
+        ax.plot(front[f"epsilon_{meta['epsilon']}"][~feas], front[obj][~feas], "rx", label="level infeasible")
+    ax.set_xlabel(axis_label(eps) + f" ({'maximised' if meta['epsilon_sense'] == 'max' else 'minimised'})")
+    ax.set_ylabel(axis_label(obj) + f" ({'maximised' if meta['objective_sense'] == 'max' else 'minimised'})")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(f"{meta['study']}: Pareto front")
+    fig.savefig(out / "pareto.png", dpi=130)
+    return ["pareto.png"]
+
+
+def run(study, out, quiet):
+    o = study.options
+    design = study.design
+    variables = o["variables"]
+    objective_column, obj_sense = OBJECTIVES[o["objective"]].column, OBJECTIVES[o["objective"]].sense
+    eps_column = EPSILON_QUANTITIES[o["epsilon"]].column
+    sense = _sense(o)
+    t0 = time.perf_counter()
+    problem = CoDesignProblem(design, variables, o["objective"], gain_margin_band_min_hz=o["gain_margin_band_min_hz"],
+                              spare_slots=o["spare_slots"])
+    front = solve_front(problem, o["epsilon"], o["epsilon_values"], sense, o["starts"], o["seed"], quiet)
+    eps_wall = time.perf_counter() - t0
+    table = _front_table(front, o, objective_column)
+    F = finite(np.column_stack([minimised(table[objective_column], obj_sense),
+                                 minimised(table[eps_column], sense)]))
+    F[~table["feasible"].to_numpy(bool)] = np.nan
+    table["nondominated"] = nondominated(F)
+    write_csv(table, out / "pareto.csv")
+    (out / "designs").mkdir()
+    for i, (level, best, _) in enumerate(front):
+        head = (f"# {study.name}: epsilon level {i} ({o['epsilon']} = {level:g}), objective {o['objective']} = "
+                f"{best.objective:.6g}, exact checks {'pass' if best.feasible else 'FAIL'}."
+                + (f"\n# [requirements] {o['epsilon']} holds the level, not the base limit."
+                   if EPSILON_QUANTITIES[o["epsilon"]].kind == "requirement" else ""))
+        (out / "designs" / f"level_{i:02d}.toml").write_text(design_to_toml(best.design, head))
+    eps_evals = int(table["evaluations"].sum())
+    meta = {"study": study.name, "objective": o["objective"], "objective_column": objective_column,
+            "objective_sense": obj_sense, "epsilon": o["epsilon"], "epsilon_column": eps_column,
+            "epsilon_sense": sense}
+    info = {"solver": {"build_time_s": problem.build_time_s, "wall_time_s": eps_wall, "evaluations": eps_evals,
+                       "levels": [{"level": lv, "status": b.status, "success": b.success, "feasible": b.feasible}
+                                  for lv, b, _ in front]}, **meta}
+    nsga = None
+    comparison = None
+    if o["compare_nsga2"]:
+        budget = max(eps_evals, o["nsga2_min_evaluations"])
+        nsga, wall, n_eval = run_nsga2(design, variables, o["objective"], o["epsilon"], sense, o["epsilon_values"],
+                                       budget, o["nsga2_population"], o["seed"])
+        G_ok = nsga["constraint_violation"].to_numpy(float) <= 0
+        F2 = finite(np.column_stack([minimised(nsga[objective_column], obj_sense),
+                                      minimised(nsga[eps_column], sense)]))
+        F2[~G_ok] = np.nan
+        nsga["nondominated"] = nondominated(F2)
+        write_csv(nsga, out / "nsga2_evaluations.csv")
+        Fe = F[table["nondominated"].to_numpy(bool)]
+        Fn = F2[nsga["nondominated"].to_numpy(bool)]
+        both = np.vstack([Fe, Fn]) if len(Fn) else Fe
+        # the reference point: 5 % of the epsilon front's extent beyond its worst point (or the
+        # NSGA-II front's when no level was feasible)
+        basis = Fe if len(Fe) else Fn if len(Fn) else np.full((1, 2), np.nan)
+        with warnings.catch_warnings():  # no front at all: a NaN reference, and NaN hypervolumes
+            warnings.simplefilter("ignore", RuntimeWarning)
+            span = np.nanmax(basis, axis=0) - np.nanmin(basis, axis=0)
+            ref = np.nanmax(basis, axis=0) + 0.05 * np.where(span > 0, span, np.abs(np.nanmax(basis, axis=0)) + 1e-12)
+        comparison = pd.DataFrame([
+            {"method": "epsilon_constraint_ipopt", "hypervolume": hypervolume_2d(Fe, ref), "evaluations": eps_evals,
+             "wall_time_s": eps_wall, "front_points": len(Fe),
+             "points_dominated_by_other_front": int(dominated_count(Fe, Fn))},
+            {"method": "nsga2_pymoo", "hypervolume": hypervolume_2d(Fn, ref), "evaluations": n_eval,
+             "wall_time_s": wall, "front_points": len(Fn),
+             "points_dominated_by_other_front": int(dominated_count(Fn, Fe))}])
+        gaps = gaps_to_front(Fe, Fn)
+        comparison["median_relative_gap_to_epsilon_front"] = [0.0, float(np.median(gaps)) if len(gaps) else math.nan]
+        comparison["min_relative_gap_to_epsilon_front"] = [0.0, float(np.min(gaps)) if len(gaps) else math.nan]
+        comparison["reference_point"] = str(natural_units(ref, obj_sense, sense))
+        write_csv(comparison, out / "comparison.csv")
+        info["nsga2"] = {"evaluations": n_eval, "wall_time_s": wall, "population": o["nsga2_population"],
+                         "reference_point_natural_units": natural_units(ref, obj_sense, sense),
+                         "combined_points": len(both)}
+    plot_pareto(table, meta, out, nsga)
+    (out / "summary.md").write_text(_summary(study, table, meta, comparison, problem, eps_wall))
+    return info
+
+
+def _summary(study, table, meta, comparison, problem, wall):
+    o = study.options
+    obj, eps = meta["objective_column"], meta["epsilon_column"]
+    level_column = f"epsilon_{o['epsilon']}"
+    lines = [f"# Pareto front: {study.name}", "",
+             f"Objective `{o['objective']}` ({OBJECTIVES[o['objective']].description}), by IPOPT; epsilon quantity "
+             f"`{eps}` ({'maximised' if meta['epsilon_sense'] == 'max' else 'minimised'}), held as a constraint "
+             f"at {len(table)} levels. Variables: "
+             + ", ".join(f"`{v.name}` in [{v.lower:g}, {v.upper:g}]" for v in problem.variables) + ".",
+             f"Solver built once ({problem.build_time_s:.2f} s); {int(table['evaluations'].sum())} model evaluations "
+             f"and {wall:.1f} s for the front. Every point is re-verified with the exact checks.", "",
+             f"| level | {obj} | {eps} | feasible | non-dominated | IPOPT status |", "|---|---|---|---|---|---|"]
+    for _, r in table.iterrows():
+        lines.append(f"| {r[level_column]:.5g} | {r[obj]:.5g} | {r[eps]:.5g} | {r.feasible} | "
+                     f"{r.nondominated} | {r.solver_status} |")
+    if comparison is not None:
+        lines += ["", "## Against NSGA-II (pymoo)", "",
+                  "Same variables and bounds, the other requirements as constraints, the epsilon quantity limited to "
+                  "the levels' range (between the loosest and the tightest level); each NSGA-II design evaluated exactly by the batched evaluator. Hypervolume in "
+                  "the minimised objectives, reference point (natural units) "
+                  f"{comparison['reference_point'].iloc[0]}.", "",
+                  "| method | hypervolume | evaluations | wall time (s) | front points | points dominated by the other front |",
+                  "|---|---|---|---|---|---|"]
+        for _, r in comparison.iterrows():
+            lines.append(f"| {r.method} | {r.hypervolume:.5g} | {r.evaluations} | {r.wall_time_s:.1f} | "
+                         f"{r.front_points} | {r.points_dominated_by_other_front} |")
+        g = comparison.iloc[1]
+        worse = "higher" if meta["objective_sense"] == "min" else "lower"
+        lines += ["", "Hypervolume rewards the number of points as well as their quality: the epsilon-constraint front "
+                  "has one point per level, NSGA-II keeps every non-dominated design it evaluated. At equal "
+                  f"`{eps}`, the NSGA-II front's `{obj}` is {worse} (worse) than the epsilon front, interpolated "
+                  f"linearly between levels, by a median of {100 * g.median_relative_gap_to_epsilon_front:.2f} % "
+                  f"(smallest {100 * g.min_relative_gap_to_epsilon_front:.2f} %; negative where the interpolation "
+                  "between two levels is worse than the true front)."]
+    lines += ["", "Files: `pareto.csv` (levels, variables, objectives, every requirement's slack, feasible and "
+              "non-dominated flags, solver status), `designs/level_NN.toml` (every level's design)" + (", `nsga2_evaluations.csv`, `comparison.csv`" if comparison
+                                                       is not None else "") + ", `pareto.png`.", ""]
+    return "\n".join(lines)
+
+
+def replot(out, run_info):
+    """Redraw the front from pareto.csv (and nsga2_evaluations.csv)."""
+    nsga = pd.read_csv(out / "nsga2_evaluations.csv") if (out / "nsga2_evaluations.csv").exists() else None
+    return plot_pareto(pd.read_csv(out / "pareto.csv"), run_info, out, nsga)

@@ -1,0 +1,151 @@
+"""Study files: what to compute for a design, and where the results go.
+
+A study file names its kind and its design::
+
+    [study]
+    kind = "paper_reproduction"      # one of vipopt.studies.KINDS
+    design = "paper_design.toml"     # relative to the study file
+    name = "paper_reproduction"      # results/<name>/; defaults to the file's stem
+
+    [paper_reproduction]             # options of the kind; omitted keys take defaults
+    freq_min_hz = 0.001
+
+Every run writes results/<name>/ atomically: the tables (CSV, unit suffixes in the column
+names), the plots (PNG), a copy of the study and design files, run.json (version, git commit,
+wall time) and summary.md.
+"""
+
+from __future__ import annotations
+
+import platform
+import shutil
+import time
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import KINDS
+from ..design import load_design
+from ..errors import DesignError
+from .options import read_options
+from .report import git_commit, package_version, results_directory, write_json
+
+__all__ = ["Study", "load_study", "run_study"]
+
+
+def _fmt(v):
+    text = repr(v)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+@dataclass(frozen=True)
+class Study:
+    """A parsed study file.
+
+    Attributes
+    ----------
+    path : Path
+    name : str
+        The results folder's name.
+    kind : str
+    design_path : Path
+    design : Design
+    options : dict
+        The kind's options, parsed: a kind's ``parse`` replaces raw tables by the objects they
+        describe (axes, design variables).
+    """
+
+    path: Path
+    name: str
+    kind: str
+    design_path: Path
+    design: object
+    options: dict
+
+
+_STUDY_KEYS = ("kind", "design", "name")
+
+
+def load_study(path):
+    """Read and validate a study file and its design.
+
+    Raises
+    ------
+    DesignError
+        With one line naming the file and the key.
+    """
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except OSError as exc:
+        raise DesignError(f"cannot read the file ({exc.strerror})", path) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise DesignError(f"not valid TOML ({exc})", path) from None
+    src = str(path)
+    if "study" not in data:
+        raise DesignError("missing section; expected [study] with kind and design", src, "[study]")
+    head = data["study"]
+    if not isinstance(head, dict):
+        raise DesignError(f"expected a table, found {_fmt(head)}", src, "[study]")
+    for key in head:
+        if key not in _STUDY_KEYS:
+            raise DesignError(f"unknown key; allowed keys are {', '.join(_STUDY_KEYS)}", src, f"[study] {key}")
+    kind = head.get("kind")
+    if not isinstance(kind, str) or kind not in KINDS:
+        raise DesignError(f"expected a study kind from {', '.join(sorted(KINDS))}, found {_fmt(kind)}",
+                          src, "[study] kind")
+    if not isinstance(head.get("design"), str):
+        raise DesignError(f"expected the path of a design file, found {_fmt(head.get('design'))}",
+                          src, "[study] design")
+    name = head.get("name", path.stem)
+    if not isinstance(name, str) or not name or any(c in name for c in "/\\") or name.startswith("."):
+        raise DesignError(f"expected a plain folder name, found {_fmt(name)}", src, "[study] name")
+    for key in data:
+        if key not in ("study", kind):
+            raise DesignError(f"unknown section; a '{kind}' study allows [study] and [{kind}]", src, f"[{key}]")
+    design_path = (path.parent / head["design"]).resolve()
+    design = load_design(design_path)
+    spec = KINDS[kind]
+    options = read_options(spec.options, data.get(kind, {}), src, kind)
+    if spec.parse is not None:
+        options = spec.parse(options, design, src, kind)
+    return Study(path, name, kind, design_path, design, options)
+
+
+def _close_figures():
+    import sys
+
+    if "matplotlib.pyplot" in sys.modules:
+        sys.modules["matplotlib.pyplot"].close("all")
+
+
+def run_study(study, results_root="results", quiet=False):
+    """Run a study and write ``results_root/<name>/``.
+
+    Returns
+    -------
+    Path
+        The results directory.
+    """
+    spec = KINDS[study.kind]
+    start = time.perf_counter()
+    with results_directory(results_root, study.name) as out:
+        info = spec.run(study, out, quiet) or {}
+        shutil.copyfile(study.path, out / study.path.name)
+        shutil.copyfile(study.design_path, out / ("design_" + study.design_path.name))
+        run = {
+            "study": study.name,
+            "kind": study.kind,
+            "vipopt_version": package_version(),
+            "git_commit": git_commit(),
+            "python": platform.python_version(),
+            "machine": platform.machine(),
+            "wall_time_s": time.perf_counter() - start,
+            "numpy": np.__version__,
+        }
+        run.update(info)
+        write_json(run, out / "run.json")
+    _close_figures()
+    return Path(results_root) / study.name
