@@ -30,7 +30,7 @@ def test_isolation_peaks_are_at_least_a_dense_grid(model):
 
 
 def test_theta_z_isolation_peak_matches_independent_implementation(model):
-    # model-notes.md: an independent implementation found a dense-grid theta_z peak of 0.054
+    # docs/model.md, "Independently checked numbers": an independent implementation found a dense-grid theta_z peak of 0.054
     # above 100 Hz for the paper's design (two printed digits)
     assert_allclose(isolation_peaks(model, 100.0)["rz"].transmissibility, 0.054, atol=0.0005)
 

@@ -10,7 +10,7 @@ from vipopt.design import SolarArray
 def test_cantilever_roots_match_textbook():
     # Blevins, Formulas for natural frequency and mode shape, Table 8-1: 1.87510, 4.69409, 7.85476
     assert_allclose([cantilever_beta(n) for n in (1, 2, 3)], [1.8751041, 4.6940911, 7.8547574], rtol=1e-7)
-    # frequency ratio of 2nd to 1st bending 6.267 (model-notes.md: 6.27)
+    # frequency ratio of 2nd to 1st bending 6.267 (docs/model.md, "Independently checked numbers": 6.27)
     assert_allclose((cantilever_beta(2) / cantilever_beta(1)) ** 2, 6.2669, rtol=1e-4)
 
 

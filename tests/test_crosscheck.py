@@ -218,7 +218,7 @@ def test_oracle_quadrature_and_modes_converged():
     raw = _elongation_rows(design)
     assert np.abs(raw @ rigid_motion_basis(design)).max() < 1e-10
     assert_allclose(coarse.J[:, :12], raw, rtol=0, atol=1e-10)
-    # Cubic hexapod (model-notes.md): sum of s_i s_i^T = 2 E_3.
+    # Cubic hexapod (docs/model.md, "Strut geometry"): sum of s_i s_i^T = 2 E_3.
     S = oracle_model(paper_design()).W[:3]
     assert_allclose(S @ S.T, 2 * np.eye(3), atol=1e-14)
     # Uniform cantilever: second/first bending frequency ratio (b2/b1)^2 = 6.2669.

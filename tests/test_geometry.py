@@ -8,7 +8,7 @@ from vipopt.geometry import skew, strut_directions, strut_lengths_m
 
 
 def test_cubic_configuration_sum_of_dyads_is_twice_identity():
-    # model-notes.md: a cubic hexapod has sum s_i s_i^T = 2 E_3
+    # docs/model.md, "Strut geometry": a cubic hexapod has sum s_i s_i^T = 2 E_3
     s = strut_directions(Struts())
     assert_allclose(s.T @ s, 2 * np.eye(3), atol=1e-14)
 
@@ -19,7 +19,7 @@ def test_cubic_struts_orthogonal_in_pairs_and_length():
     # each strut is orthogonal to four others and parallel to one (the opposite cube edge)
     for i in range(6):
         assert np.sum(gram[i] < 1e-12) == 4
-    # strut length R sqrt(3/2) for R = 0.5 m (model-notes.md)
+    # strut length R sqrt(3/2) for R = 0.5 m (docs/model.md, "Strut geometry")
     assert_allclose(strut_lengths_m(Struts()), 0.5 * math.sqrt(1.5), rtol=1e-14)
 
 

@@ -106,7 +106,7 @@ def body_frame_coupling(array):
     """Translational and rotational coupling of one array in the bus frame about o_b.
 
     Returns ``(A^T P_f, A^T H_f + r_bf^x A^T P_f)``, each of shape (3, m): the blocks of M_2 in
-    Eq. 11 (model-notes.md, "Array coupling").
+    Eq. 11 (docs/model.md, "Array coupling").
     """
     from .geometry import skew
 

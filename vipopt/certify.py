@@ -55,6 +55,20 @@ class Certificate:
     status: str
     solve_time_s: float
 
+    def __repr__(self):
+        return (f"Certificate({self.direction}: |G| <= {self.certified_bound:.6g} proved for the band, "
+                f"limit {self.limit:g}, {'proves' if self.proves_requirement else 'does NOT prove'} it)")
+
+    def to_json_dict(self):
+        """Every field; an infinite bound as None."""
+        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in self.__dict__.items()}
+
+    def frame(self):
+        """One row with every field (``certified_bound``, ``exact_peak``, ``limit``, ...)."""
+        import pandas as pd
+
+        return pd.DataFrame([self.__dict__])
+
 
 def _lmi_blocks(A, B):
     n, m = B.shape

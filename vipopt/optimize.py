@@ -288,6 +288,46 @@ class OptimizationResult:
     message: str = ""
     evaluations: int = 0
 
+    def __repr__(self):
+        return (f"OptimizationResult(start={self.start}, status={self.status!r}, feasible={self.feasible}, "
+                f"objective={self.objective:.6g}, active={self.active})")
+
+    def _variable_columns(self):
+        out = {}
+        for name, v in self.values.items():
+            if np.ndim(v):
+                out.update({f"{name}_{i + 1}": float(x) for i, x in enumerate(np.ravel(v))})
+            else:
+                out[name] = float(v)
+        return out
+
+    def frame(self):
+        """One row: the variables, the objective, every requirement's value, slack and verdict
+        (the vocabulary's columns), ``feasible`` and the solver's status."""
+        import pandas as pd
+
+        row = {**self._variable_columns(), "objective": self.objective}
+        for r in self.requirements:
+            row[r.column] = r.value
+        for r in self.requirements:
+            row[r.requirement.slack_column] = r.slack
+        for r in self.requirements:
+            row[r.requirement.pass_column] = r.passed
+        row.update({"feasible": self.feasible, "solver_success": self.success, "solver_status": self.status,
+                    "iterations": self.iterations, "exchange_rounds": self.exchange_rounds,
+                    "evaluations": self.evaluations, "wall_time_s": self.wall_time_s, "message": self.message})
+        return pd.DataFrame([row])
+
+    def to_json_dict(self):
+        """Variables, objective, verdict, solver status and every requirement row (infinities as None)."""
+        num = lambda v: float(v) if math.isfinite(v) else None  # noqa: E731
+        return {"values": {k: (np.asarray(v).tolist() if np.ndim(v) else float(v)) for k, v in self.values.items()},
+                "objective": num(self.objective), "feasible": bool(self.feasible), "success": bool(self.success),
+                "status": self.status, "active": list(self.active), "message": self.message,
+                "iterations": int(self.iterations), "exchange_rounds": int(self.exchange_rounds),
+                "evaluations": int(self.evaluations), "wall_time_s": float(self.wall_time_s), "start": int(self.start),
+                "requirements": [r.to_json_dict() for r in self.requirements]}
+
 
 @dataclass
 class _Block:

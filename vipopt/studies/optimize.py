@@ -74,20 +74,14 @@ def run(study, out, quiet):
     feasible = [r for r in results if r.feasible]
     best = min(feasible, key=lambda r: sign * r.objective) if feasible else None
 
-    rows = []
+    frames = []
     for r in results:
-        row = {"start": r.start, "best": best is r, "feasible": r.feasible, "solver_success": r.success,
-               "solver_status": r.status, "objective": r.objective, "iterations": r.iterations,
-               "exchange_rounds": r.exchange_rounds, "wall_time_s": r.wall_time_s,
-               "active_requirements": ";".join(r.active), "message": r.message}
-        for name, v in r.values.items():
-            if np.ndim(v):
-                for i, x in enumerate(v):
-                    row[f"{name}_{i + 1}"] = float(x)
-            else:
-                row[name] = float(v)
-        rows.append(row)
-    table = pd.DataFrame(rows)
+        f = r.frame()
+        f.insert(0, "best", best is r)
+        f.insert(0, "start", r.start)
+        f["active_requirements"] = ";".join(r.active)
+        frames.append(f)
+    table = pd.concat(frames, ignore_index=True)
     write_csv(table, out / "optimum.csv")
     ev_base = evaluate(design)
     chosen = best or results[0]

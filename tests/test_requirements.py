@@ -1,0 +1,120 @@
+"""The requirement vocabulary: one definition of names, groups, units, bounds, columns, slack and
+pass rule, and every path (single design, batch, points, JSON, CLI) taking them from it."""
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+import vipopt
+from vipopt.batch import evaluate_batch, inputs_from_designs
+from vipopt.cli import main
+from vipopt.parameters import evaluate_points
+from vipopt.requirements import (GROUPS, LIMIT_GROUPS, group_worst, passed, requirement_columns, requirement_set,
+                                 slack)
+
+
+@pytest.fixture(scope="module")
+def paper_evaluation():
+    return vipopt.evaluate(vipopt.paper_design())
+
+
+def test_slack_is_measured_to_the_bound_that_binds():
+    # one-sided upper: the distance to the upper bound, whatever the value's sign
+    assert slack(0.032478, -math.inf, 0.1) == pytest.approx(0.067522)
+    assert slack(0.13, -math.inf, 0.1) == pytest.approx(-0.03)
+    # one-sided lower (gain margin >= 6 dB)
+    assert slack(7.5, 6.0, math.inf) == pytest.approx(1.5)
+    # two-sided: the nearer bound
+    assert slack(0.2, 0.0, 1.0) == pytest.approx(0.2) and slack(0.9, 0.0, 1.0) == pytest.approx(0.1)
+    # an open bound never binds, even for an infinite value; NaN stays NaN
+    assert slack(math.inf, 6.0, math.inf) == math.inf
+    assert slack(-math.inf, 6.0, math.inf) == -math.inf
+    assert math.isnan(slack(math.nan, 6.0, math.inf))
+    # vectorised, the same numbers
+    assert_allclose(slack(np.array([0.05, 0.2]), -math.inf, 0.1), [0.05, -0.1])
+
+
+def test_pass_rule_with_strict_bounds_and_nan():
+    assert passed(0.1, -math.inf, 0.1) and not passed(0.1, -math.inf, 0.0 + 0.1, strict=True)
+    assert passed(math.inf, 6.0, math.inf) and not passed(-math.inf, 6.0, math.inf)
+    assert not passed(math.nan, -math.inf, 0.1)
+    assert passed(np.array([-1.0, 0.0]), -math.inf, 0.0, strict=True).tolist() == [True, False]
+
+
+def test_paper_design_isolation_slack_against_the_limit(paper_evaluation):
+    # the issue's example: 0.0675 at the paper design, not the 0.0325 distance to zero
+    r = next(r for r in paper_evaluation.requirements if r.name == "isolation_x")
+    assert r.lower == -math.inf and r.upper == 0.1
+    assert_allclose(r.slack, 0.1 - r.value, rtol=1e-12)
+    assert_allclose(r.slack, 0.0675, atol=5e-5)
+
+
+def test_the_set_has_one_row_per_member_with_the_column_convention():
+    req = vipopt.Requirements()
+    reqs = requirement_set(req)
+    names = [r.name for r in reqs]
+    assert names == ([f"isolation_{d}" for d in vipopt.DIRECTIONS] + [f"torque_deviation_{d}" for d in ("rx", "ry", "rz")]
+                     + [f"gain_margin_{a}" for a in "xyz"] + ["closed_loop_spectral_abscissa"])
+    cols = {r.name: r.column for r in reqs}
+    assert cols["isolation_x"] == "isolation_x" and cols["gain_margin_x"] == "gain_margin_x_db"
+    assert cols["closed_loop_spectral_abscissa"] == "closed_loop_spectral_abscissa_per_s"
+    assert all(r.slack_column == "slack_" + r.column and r.pass_column == "pass_" + r.name for r in reqs)
+    # the limits come from the Requirements fields named by the groups
+    for g in GROUPS:
+        for r in (r for r in reqs if r.group == g.name):
+            bound = r.upper if g.bound == "upper" else r.lower
+            assert bound == g.limit_value(req)
+    assert set(LIMIT_GROUPS) == {"max_transmissibility", "max_torque_deviation", "min_gain_margin_db"}
+    # fewer isolation directions, fewer rows
+    assert len(requirement_set(dataclasses.replace(req, isolation_directions=("rz",)))) == 8
+
+
+def test_group_worst_is_the_binding_member():
+    req = vipopt.Requirements()
+    values = {r.name: np.array([1.0, 2.0]) for r in requirement_set(req)}
+    values["gain_margin_y"] = np.array([0.5, math.nan])
+    values["isolation_rz"] = np.array([3.0, 0.0])
+    assert group_worst(req, values, "gain_margin").tolist()[0] == 0.5
+    assert math.isnan(group_worst(req, values, "gain_margin")[1])
+    assert group_worst(req, values, "isolation").tolist() == [3.0, 2.0]
+
+
+def test_columns_and_feasibility_from_values():
+    req = vipopt.Requirements()
+    values = {r.name: np.array([0.05, 0.5]) if r.group != "gain_margin" else np.array([math.inf, 10.0])
+              for r in requirement_set(req)}
+    values["closed_loop_spectral_abscissa"] = np.array([-1.0, -1.0])
+    cols = requirement_columns(req, values)
+    assert cols["slack_gain_margin_x_db"][0] == math.inf and cols["pass_gain_margin_x"][0]
+    assert cols["feasible"].tolist() == [True, False]
+    assert list(cols)[-1] == "feasible"
+
+
+def test_single_batch_points_json_and_cli_use_the_same_rows(paper_evaluation, tmp_path, capsys):
+    design = vipopt.paper_design()
+    ev = paper_evaluation
+    br = evaluate_batch(design, inputs_from_designs(design, [design]))
+    frame = br.frame()
+    table = evaluate_points(design, ["strut_stiffness_n_per_m"], [[float(design.struts.stiffness_n_per_m[0])]],
+                            backend="serial")
+    one = ev.frame()
+    for r in ev.requirements:
+        for t in (frame, table, one):
+            assert r.column in t and r.requirement.slack_column in t and r.requirement.pass_column in t
+            v = t[r.column].iloc[0]
+            assert_allclose(v, r.value, rtol=2e-8, atol=1e-12)
+            assert_allclose(t[r.requirement.slack_column].iloc[0], r.slack, rtol=2e-7, atol=1e-11)
+            assert bool(t[r.requirement.pass_column].iloc[0]) == r.passed
+    # JSON rows carry the same slack and the unit
+    assert main(["evaluate", str(Path(__file__).resolve().parents[1] / "studies" / "paper_design.toml"), "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    rows = {row["name"]: row for row in data["requirements"]}
+    assert set(rows) == {r.name for r in ev.requirements}
+    assert_allclose(rows["isolation_x"]["slack"], 0.1 - rows["isolation_x"]["value"], rtol=1e-12)
+    assert rows["isolation_x"]["lower"] is None and rows["gain_margin_x"]["unit"] == "dB"
+    assert rows["gain_margin_x"]["group"] == "gain_margin"
