@@ -14,7 +14,7 @@ from ..structure import build_model
 from .options import OptionSpec, require_increasing
 from .report import write_csv, write_json
 
-__all__ = ["requirement_table"]
+__all__ = ["requirement_table", "write_transmissibility"]
 
 NAME = "evaluate"
 HELP = "requirements, modes and transmissibility of one design"
@@ -41,22 +41,29 @@ def requirement_table(evaluation):
          for r in evaluation.requirements])
 
 
+def write_transmissibility(model, requirements, freq_min_hz, freq_max_hz, points, stem, title):
+    """|G_ii| of every direction on a grid refined at the poles: ``stem``.csv and ``stem``.png,
+    the requirement regions drawn."""
+    f = response_grid_hz(model, freq_min_hz, freq_max_hz, points)
+    G = np.abs(np.diagonal(frequency_response(model, f), axis1=1, axis2=2))
+    write_csv(pd.DataFrame({"freq_hz": f, **{f"transmissibility_{d}": G[:, i] for i, d in enumerate(DIRECTIONS)}}),
+              stem.with_suffix(".csv"))
+    fig, ax = new_figure()
+    for i, d in enumerate(DIRECTIONS):
+        plot_transmissibility(f, G[:, i], ax, label=d, limits=transmissibility_limits(requirements) if i == 0 else None)
+    ax.legend(ncol=3)
+    ax.set_title(title)
+    fig.savefig(stem.with_suffix(".png"), dpi=130)
+
+
 def run(study, out, quiet):
     design, o = study.design, study.options
     model = build_model(design)
     ev = evaluate(design, model)
     write_json(ev.to_json_dict(), out / "evaluation.json")
     write_csv(requirement_table(ev), out / "requirements.csv")
-    f = response_grid_hz(model, o["freq_min_hz"], o["freq_max_hz"], o["points"])
-    G = np.abs(np.diagonal(frequency_response(model, f), axis1=1, axis2=2))
-    write_csv(pd.DataFrame({"freq_hz": f, **{f"transmissibility_{d}": G[:, i] for i, d in enumerate(DIRECTIONS)}}),
-              out / "transmissibility.csv")
-    fig, ax = new_figure()
-    for i, d in enumerate(DIRECTIONS):
-        plot_transmissibility(f, G[:, i], ax, label=d, limits=transmissibility_limits(design.requirements) if i == 0 else None)
-    ax.legend(ncol=3)
-    ax.set_title(f"{study.name}: transmissibility, every direction")
-    fig.savefig(out / "transmissibility.png", dpi=130)
+    write_transmissibility(model, design.requirements, o["freq_min_hz"], o["freq_max_hz"], o["points"],
+                           out / "transmissibility", f"{study.name}: transmissibility, every direction")
     lines = [f"# {study.name}", "", f"Design: `{study.design_path.name}`. Feasible: **{ev.feasible}**.", "",
              "Slack: the distance to the bound that binds (positive when met), in the requirement's unit.", "",
              "| requirement | value | unit | lower | upper | slack | pass | at (Hz) |", "|---|---|---|---|---|---|---|---|"]

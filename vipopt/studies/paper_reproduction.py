@@ -21,6 +21,7 @@ from ..statespace import frequency_response
 from ..structure import build_model
 from .options import OptionSpec, require_increasing
 from .paper import paper_value
+from .evaluate import write_transmissibility
 from .report import progress, write_csv, write_json
 
 __all__ = ["array_summary"]
@@ -184,16 +185,8 @@ def run(study, out, quiet):
     write_csv(sens, out / "sensitivity_to_unstated_inputs.csv")
 
     # Every direction of the paper design (the README picture).
-    f_all = response_grid_hz(model, 1e-2, 1e3, 2000)
-    G = np.abs(np.diagonal(frequency_response(model, f_all), axis1=1, axis2=2))
-    fig, ax = new_figure()
-    for i, d in enumerate(DIRECTIONS):
-        plot_transmissibility(f_all, G[:, i], ax, label=d, limits=transmissibility_limits(design.requirements) if i == 0 else None)
-    ax.legend(ncol=3)
-    ax.set_title(f"{study.design_path.stem}: transmissibility in every direction ({array_summary(design)})")
-    fig.savefig(out / "transmissibility_all_directions.png", dpi=130)
-    write_csv(pd.DataFrame({"freq_hz": f_all, **{f"transmissibility_{d}": G[:, i] for i, d in enumerate(DIRECTIONS)}}),
-              out / "transmissibility_all_directions.csv")
+    write_transmissibility(model, design.requirements, 1e-2, 1e3, 2000, out / "transmissibility_all_directions",
+                           f"{study.design_path.stem}: transmissibility in every direction ({array_summary(design)})")
 
     next(steps_iter)
     ev = evaluate(design, model)
