@@ -18,6 +18,7 @@ import scipy.linalg
 
 from .bandpeak import band_extremum
 from .design import DIRECTIONS
+from .layout import BUS, PAYLOAD
 from .statespace import FlexibleSystem
 from .structure import build_model
 
@@ -92,8 +93,8 @@ def corner_frequencies(design):
     rigid = design.without_array_flexibility()
     model = build_model(rigid)
     freq_hz, X = undamped_modes(model)
-    rel = X[0:6] - X[6:12]  # payload minus bus motion at the reference points
-    weights = np.diag(model.M[0:6, 0:6])
+    rel = X[PAYLOAD] - X[BUS]  # payload minus bus motion at the reference points
+    weights = np.diag(model.M[PAYLOAD, PAYLOAD])
     energy = weights[:, None] * rel**2
     frac = energy / energy.sum(axis=0, keepdims=True)
     fs = FlexibleSystem(model)

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .design import AXES, DIRECTIONS
+from .layout import BUS_ROTATION, RIGID_DOFS, TORQUE
 from .margins import closed_loop_matrix, plant_realisation
 from .structure import first_order, parametric_structure, rigid_body_modes
 
@@ -153,7 +154,7 @@ class _Modal:
         if inputs.bus_inertia_kg_m2 is not None:
             c_b = np.asarray(base.bus.mass_centre_offset_m, float)
             shift = base.bus.mass_kg * (c_b @ c_b * np.eye(3) - np.outer(c_b, c_b))
-            M[:, 9:12, 9:12] = np.asarray(inputs.bus_inertia_kg_m2, float) + shift
+            M[:, BUS_ROTATION, BUS_ROTATION] = np.asarray(inputs.bus_inertia_kg_m2, float) + shift
         k = np.asarray(inputs.stiffness_n_per_m, float)
         c = np.asarray(inputs.damping_n_s_per_m, float)
         K = np.einsum("ni,ijk->njk", k, ps.K_unit)
@@ -164,7 +165,7 @@ class _Modal:
         if m_total:
             w = TWO_PI * np.asarray(inputs.array_fundamental_hz, float)[:, None] * ps.mode_ratio[None, :]
             z = np.asarray(inputs.array_damping_ratio, float)[:, None] * np.ones(m_total)
-            idx = 12 + np.arange(m_total)
+            idx = RIGID_DOFS + np.arange(m_total)
             K[:, idx, idx] += w * w
             C[:, idx, idx] += 2.0 * z * w
         Phi = rigid_body_modes(base)
@@ -175,7 +176,7 @@ class _Modal:
         nf = n - 6
         A, B = first_order(Qt @ M @ Q, Qt @ C @ Q, Qt @ K @ Q, Qt @ ps.U)
         Cz = np.concatenate([K_e @ Q, C_e @ Q], axis=2)
-        C_theta = np.concatenate([Q[:, 9:12, :], np.zeros((N, 3, nf))], axis=2)
+        C_theta = np.concatenate([Q[:, BUS_ROTATION, :], np.zeros((N, 3, nf))], axis=2)
         lam, V = np.linalg.eig(A)
         W = np.linalg.solve(V, B.astype(complex))
         CV = Cz @ V
@@ -493,9 +494,9 @@ def _torque(md, f_hi_hz):
     base = np.concatenate([[0.0], np.geomspace(TWO_PI * 1e-4, hi, 80)])
     # a dip of the channel sits at a transmission zero; its location is not needed: with points
     # spaced geometrically in damping ratios around every pole, phi changes sign across it
-    poles = _visible(md.lam, md.res_diag[:, 3:6, :])
+    poles = _visible(md.lam, md.res_diag[:, TORQUE, :])
     w = _grid(base, _anchor_points(_roots_in_band(poles, TWO_PI * 1e-4, hi, 1.2), _POLE_OFFSETS), 0.0, hi)
-    gmax, wmax, gmin, wmin = _band_extrema(md, (3, 4, 5), w)
+    gmax, wmax, gmin, wmin = _band_extrema(md, range(6)[TORQUE], w)
     up, down = gmax - 1.0, 1.0 - gmin
     dev = np.maximum(up, down)
     fdev = np.where(up >= down, wmax, wmin) / TWO_PI

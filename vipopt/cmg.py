@@ -46,6 +46,8 @@ import math
 
 import numpy as np
 
+from .layout import FORCE, TORQUE
+
 __all__ = ["gimbal_axes", "spin_axes", "jacobian", "cluster_momentum", "rotor_inertia_about_centre",
            "imbalance_wrench", "imbalance_phasors", "steering_rates", "STEERING_LAWS"]
 
@@ -150,8 +152,8 @@ def imbalance_wrench(cluster, gimbal_angles_rad, time_s):
             A_uw = R0 @ Rz
             F = -m * A_uw @ (Ox @ Ox @ rho)                                       # Eq. 5
             T_rot = A_uw @ ((I_w[i] @ Ox + (I_w[i] @ Ox).T) @ Om)                 # Eq. 6, second term
-            out[:, 0:3] += ak * F
-            out[:, 3:6] += ak * (np.cross(r, F) + T_rot)
+            out[:, FORCE] += ak * F
+            out[:, TORQUE] += ak * (np.cross(r, F) + T_rot)
     return out
 
 

@@ -41,6 +41,7 @@ import scipy.linalg
 from scipy.optimize import brentq
 
 from .design import AXES
+from .layout import BUS_ROTATION, RIGID_TRANSLATION, TORQUE
 from .statespace import FlexibleSystem
 from .structure import build_model, first_order
 
@@ -267,21 +268,21 @@ def plant_realisation(loop_model, M, C, K, U, rigid_modes, A_f, B_f, C_f):
     """
     N = M.shape[0]
     if loop_model == "coupled":
-        Qfull, _ = np.linalg.qr(M @ rigid_modes[:, 0:3], mode="complete")
+        Qfull, _ = np.linalg.qr(M @ rigid_modes[:, RIGID_TRANSLATION], mode="complete")
         W = Qfull[:, :, 3:]
         Wt = np.swapaxes(W, 1, 2)
-        A, B = first_order(Wt @ M @ W, Wt @ C @ W, Wt @ K @ W, Wt @ U[:, 3:6])
+        A, B = first_order(Wt @ M @ W, Wt @ C @ W, Wt @ K @ W, Wt @ U[:, TORQUE])
         nw = W.shape[2]
-        C_theta = np.concatenate([W[:, 9:12, :], np.zeros((N, 3, nw))], axis=2)
-        C_rate = np.concatenate([np.zeros((N, 3, nw)), W[:, 9:12, :]], axis=2)
+        C_theta = np.concatenate([W[:, BUS_ROTATION, :], np.zeros((N, 3, nw))], axis=2)
+        C_rate = np.concatenate([np.zeros((N, 3, nw)), W[:, BUS_ROTATION, :]], axis=2)
         return A, B, C_theta, C_rate
     nf2 = A_f.shape[1]
-    Ib_inv = np.linalg.inv(M[:, 9:12, 9:12])
+    Ib_inv = np.linalg.inv(M[:, BUS_ROTATION, BUS_ROTATION])
     A = np.zeros((N, nf2 + 6, nf2 + 6))
     A[:, :nf2, :nf2] = A_f
     A[:, nf2:nf2 + 3, nf2 + 3:] = np.eye(3)
-    A[:, nf2 + 3:, :nf2] = Ib_inv @ C_f[:, 3:6, :]
-    B = np.concatenate([B_f[:, :, 3:6], np.zeros((N, 6, 3))], axis=1)
+    A[:, nf2 + 3:, :nf2] = Ib_inv @ C_f[:, TORQUE, :]
+    B = np.concatenate([B_f[:, :, TORQUE], np.zeros((N, 6, 3))], axis=1)
     C_theta = np.zeros((N, 3, nf2 + 6))
     C_theta[:, :, nf2:nf2 + 3] = np.eye(3)
     C_rate = np.zeros((N, 3, nf2 + 6))
@@ -342,10 +343,10 @@ class AttitudeLoop:
         if self.loop_model == "coupled":
             # exact frequency response: rigid rotation analytically plus the flexible subspace
             Phi = m.rigid_modes
-            self._rigid_gain = Phi[9:12] @ np.linalg.solve(Phi.T @ m.M @ Phi, Phi.T @ m.U[:, 3:6])
-            self._flex_out = m.flexible_basis[9:12]
+            self._rigid_gain = Phi[BUS_ROTATION] @ np.linalg.solve(Phi.T @ m.M @ Phi, Phi.T @ m.U[:, TORQUE])
+            self._flex_out = m.flexible_basis[BUS_ROTATION]
         else:
-            self._Ib_inv = np.linalg.inv(m.M[9:12, 9:12])
+            self._Ib_inv = np.linalg.inv(m.M[BUS_ROTATION, BUS_ROTATION])
         self.A_plant, self.B_plant, self.C_theta, self.C_rate = A[0], B[0], C_theta[0], C_rate[0]
 
     def plant_response(self, omega_rad_s):
@@ -354,9 +355,9 @@ class AttitudeLoop:
         with np.errstate(divide="ignore", invalid="ignore"):
             if self.loop_model == "coupled":
                 # the flexible part is the modal response of the torque inputs
-                eta = self._fs.modal_response(w, slice(3, 6))
+                eta = self._fs.modal_response(w, TORQUE)
                 return -self._rigid_gain / (w[:, None, None] ** 2) + self._flex_out @ eta
-            G = self._fs.response(w, inputs=slice(3, 6), outputs=slice(3, 6))
+            G = self._fs.response(w, inputs=TORQUE, outputs=TORQUE)
             return -(self._Ib_inv @ G) / (w[:, None, None] ** 2)
 
     # --- loops -----------------------------------------------------------------------------
@@ -405,6 +406,7 @@ class AttitudeLoop:
         if self.ki[i] != 0.0:
             C[0, n + ints.index(i)] = self.ki[i]
         return A_i, B, C
+
 
     def closed_loop_eigenvalues(self):
         """Eigenvalues of the closed loop with all three axes closed (1/s)."""

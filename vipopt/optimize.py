@@ -38,6 +38,7 @@ import casadi as ca
 import numpy as np
 
 from .design import AXES, DIRECTIONS
+from .layout import BUS_ROTATION, TORQUE
 from .structure import assemble, parametric_structure
 
 __all__ = ["DesignVariable", "CoDesignProblem", "OptimizationResult", "OBJECTIVES", "VARIABLES",
@@ -161,9 +162,9 @@ class SymbolicModel:
         self.Cef = C_e @ Q
         self.K, self.C, self.K_e, self.C_e = K, C, K_e, C_e
         Phi = ps.rigid_modes
-        self.rigid_gain = ca.DM(Phi[9:12] @ np.linalg.solve(Phi.T @ ps.M @ Phi, Phi.T @ ps.U[:, 3:6]))
-        self.flex_theta = ca.DM(ps.flexible_basis[9:12])
-        self.Ib_inv = ca.DM(np.linalg.inv(ps.M[9:12, 9:12]))
+        self.rigid_gain = ca.DM(Phi[BUS_ROTATION] @ np.linalg.solve(Phi.T @ ps.M @ Phi, Phi.T @ ps.U[:, TORQUE]))
+        self.flex_theta = ca.DM(ps.flexible_basis[BUS_ROTATION])
+        self.Ib_inv = ca.DM(np.linalg.inv(ps.M[BUS_ROTATION, BUS_ROTATION]))
         ctrl = design.controller
         self.kp = np.asarray(ctrl.proportional_gain_n_m_per_rad, float)
         self.ki = np.asarray(ctrl.integral_gain_n_m_per_rad_s, float)
@@ -187,9 +188,9 @@ class SymbolicModel:
             eta = self.flexible_solution(w)
         if self.loop_model == "coupled":
             er, ei = eta
-            return (-self.rigid_gain / (w * w) + self.flex_theta @ er[:, 3:6], self.flex_theta @ ei[:, 3:6])
+            return (-self.rigid_gain / (w * w) + self.flex_theta @ er[:, TORQUE], self.flex_theta @ ei[:, TORQUE])
         Gr, Gi = self.transmissibility(w, eta)
-        return (-(self.Ib_inv @ Gr[3:6, 3:6]) / (w * w), -(self.Ib_inv @ Gi[3:6, 3:6]) / (w * w))
+        return (-(self.Ib_inv @ Gr[TORQUE, TORQUE]) / (w * w), -(self.Ib_inv @ Gi[TORQUE, TORQUE]) / (w * w))
 
     def loop(self, w, axis, eta=None):
         """(Re, Im) of L_i(jw), loop broken at axis i with the other axes closed."""

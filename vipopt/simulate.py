@@ -53,6 +53,8 @@ import scipy.linalg
 from .cmg import _PhasorPattern, cluster_momentum, steering_rates
 from .errors import DesignError
 from .geometry import skew
+from .layout import (BUS_ROTATION, BUS_TRANSLATION, MODES, PAYLOAD_ROTATION, PAYLOAD_TRANSLATION, RIGID_DOFS,
+                     RIGID_ROTATION, RIGID_TRANSLATION, TORQUE, dof_count)
 from .structure import build_model, first_order
 
 __all__ = ["simulate", "SimulationResult", "Jitter", "LinearPlant", "linear_plant", "rigid_mount_reduction",
@@ -135,16 +137,17 @@ def rigid_mount_reduction(design):
 
     t = b + theta_b x r_u (r_u = r_db + h e_z, the point o_u from o_b), theta_p = theta_b; the
     reduced model is T^T M T, T^T C T, T^T K T, T^T U (strut terms vanish: no elongation).
+    The columns of b and theta_b are the rigid-body modes (RIGID_TRANSLATION, RIGID_ROTATION).
     """
-    n = 12 + sum(a.mode_count for a in design.arrays)
+    n = dof_count([a.mode_count for a in design.arrays])
     r_u = np.asarray(design.bus.base_platform_offset_m, float) + [0.0, 0.0, design.struts.joint_plane_separation_m]
     T = np.zeros((n, n - 6))
-    T[0:3, 0:3] = np.eye(3)
-    T[0:3, 3:6] = -skew(r_u)
-    T[3:6, 3:6] = np.eye(3)
-    T[6:9, 0:3] = np.eye(3)
-    T[9:12, 3:6] = np.eye(3)
-    T[12:, 6:] = np.eye(n - 12)
+    T[PAYLOAD_TRANSLATION, RIGID_TRANSLATION] = np.eye(3)
+    T[PAYLOAD_TRANSLATION, RIGID_ROTATION] = -skew(r_u)
+    T[PAYLOAD_ROTATION, RIGID_ROTATION] = np.eye(3)
+    T[BUS_TRANSLATION, RIGID_TRANSLATION] = np.eye(3)
+    T[BUS_ROTATION, RIGID_ROTATION] = np.eye(3)
+    T[MODES, 6:] = np.eye(n - RIGID_DOFS)
     return T
 
 
@@ -154,13 +157,15 @@ def linear_plant(design, mounting="vip", model=None):
         raise ValueError(f"mounting: expected one of {MOUNTINGS}, found {mounting!r}")
     model = build_model(design) if model is None else model
     if mounting == "vip":
-        return LinearPlant("vip", model.M, model.C, model.K, model.U, np.arange(9, 12), model.rigid_modes[:, 0:3])
+        return LinearPlant("vip", model.M, model.C, model.K, model.U, np.arange(RIGID_DOFS)[BUS_ROTATION],
+                           model.rigid_modes[:, RIGID_TRANSLATION])
     T = rigid_mount_reduction(design)
     n_r = T.shape[1]
+    # reduced coordinates [b, theta_b, q_f]: b and theta_b in the rigid-mode column order
     trans = np.zeros((n_r, 3))
-    trans[0:3, 0:3] = np.eye(3)
+    trans[RIGID_TRANSLATION, :] = np.eye(3)
     return LinearPlant("rigid", T.T @ model.M @ T, T.T @ model.C @ T, T.T @ model.K @ T, T.T @ model.U,
-                       np.arange(3, 6), trans)
+                       np.arange(6)[RIGID_ROTATION], trans)
 
 
 def _pid(design):
@@ -206,7 +211,7 @@ def harmonic_rate_response(design, mounting="vip", gimbal_angles_rad=None, contr
     for k, w in enumerate(w_all):
         Z = -(w**2) * plant.M + 1j * w * plant.C + plant.K
         if controller:
-            Z = Z + plant.U[:, 3:6] @ np.diag(kp + ki / (1j * w) + 1j * w * kd) @ Sb
+            Z = Z + plant.U[:, TORQUE] @ np.diag(kp + ki / (1j * w) + 1j * w * kd) @ Sb
         x = np.linalg.solve(Z, plant.U @ D[k])
         out[k] = 1j * w * x[plant.bus_rotation]
     return w_all / (2 * np.pi), out
@@ -358,7 +363,7 @@ def _sampled_loop_radius(plant, design, T):
     kp, ki, kd = _pid(design)
     Q, _ = np.linalg.qr(plant.M @ plant.translations, mode="complete")
     W = Q[:, 3:]
-    A, B = first_order(W.T @ plant.M @ W, W.T @ plant.C @ W, W.T @ plant.K @ W, W.T @ plant.U[:, 3:6])
+    A, B = first_order(W.T @ plant.M @ W, W.T @ plant.C @ W, W.T @ plant.K @ W, W.T @ plant.U[:, TORQUE])
     nw = W.shape[1]
     Ct = np.hstack([W[plant.bus_rotation], np.zeros((3, nw))])
     Phi, Gam = _zoh(A, B, T)
@@ -465,7 +470,7 @@ def simulate(design, duration_s=100.0, step_s=5e-4, control_step_s=5e-3, mountin
         Gam_j[j + 1] = Phi_h @ Gam_j[j] + Gam_h
         for k in range(H):
             Psi_j[j + 1, k] = Phi_h @ Psi_j[j, k] + np.exp(1j * w_h[k] * j * h) * Psi_h[k]
-    Phi_T, Gam_T = Phi_j[N], Gam_j[N][:, 3:6]
+    Phi_T, Gam_T = Phi_j[N], Gam_j[N][:, TORQUE]
     Psi_T = np.concatenate(list(Psi_j[N]), axis=1)                         # (ns, H*6)
 
     kp, ki, kd = _pid(design)
@@ -515,7 +520,7 @@ def simulate(design, duration_s=100.0, step_s=5e-4, control_step_s=5e-3, mountin
     # rebuild the bus rate at the output step, vectorised
     rows = n + bus
     CPhi = Phi_j[:N, rows, :]                     # (N, 3, ns)
-    CGam = Gam_j[:N, rows, 3:6]                   # (N, 3, 3)
+    CGam = Gam_j[:N, rows, TORQUE]                # (N, 3, 3)
     CPsi = Psi_j[:N, :, rows, :]                  # (N, H, 3, 6)
     phase = np.exp(1j * np.outer(np.arange(K) * T, w_h))                  # (K, H)
     Y = np.einsum("jon,kn->kjo", CPhi, X[:K]) + np.einsum("joc,kc->kjo", CGam, U_t)

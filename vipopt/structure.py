@@ -6,6 +6,7 @@ Coordinates (Eq. 11)::
 
 t is the displacement of the upper joint-plane centre o_u, b that of the bus body-frame origin
 o_b, theta_p and theta_b small rotations, q_fj the mass-normalised modal coordinates of array j.
+:mod:`vipopt.layout` names the slices of x and of the wrenches.
 
 Strut i joins p_i on the payload to q_i + r_db on the bus. Its elongation is s_i^T G_i x with
 G_i = [E_3, -p_i^x, -E_3, (q_i + r_db)^x, 0]; J_i = s_i s_i^T G_i (Eq. 10), so
@@ -26,6 +27,8 @@ import scipy.linalg
 from .arrays import body_frame_coupling
 from .errors import DesignError
 from .geometry import skew, strut_directions
+from .layout import (BUS_ROTATION, BUS_TRANSLATION, FORCE, MODES, PAYLOAD_ROTATION, PAYLOAD_TRANSLATION, RIGID_DOFS,
+                     RIGID_ROTATION, RIGID_TRANSLATION, TORQUE, array_modes, dof_count)
 
 __all__ = ["StructuralModel", "build_model", "check_mass_matrix", "mass_matrix", "strut_basis",
            "ParametricStructure", "parametric_structure", "assemble", "first_order"]
@@ -48,29 +51,27 @@ def mass_matrix(design):
     Eq. 11 (M_1, M_2) and Eq. 8, seed paper; array coupling per model-notes.md.
     """
     counts = _mode_counts(design)
-    n = 12 + sum(counts)
+    n = dof_count(counts)
     M = np.zeros((n, n))
     p, b = design.payload, design.bus
     S_p = p.mass_kg * np.asarray(p.mass_centre_offset_m, float)
     S_b = b.mass_kg * np.asarray(b.mass_centre_offset_m, float)
-    M[0:3, 0:3] = p.mass_kg * np.eye(3)
-    M[0:3, 3:6] = -skew(S_p)
-    M[3:6, 0:3] = skew(S_p)
-    M[3:6, 3:6] = _parallel_axis(p.inertia_kg_m2, p.mass_kg, p.mass_centre_offset_m)
-    M[6:9, 6:9] = b.mass_kg * np.eye(3)
-    M[6:9, 9:12] = -skew(S_b)
-    M[9:12, 6:9] = skew(S_b)
-    M[9:12, 9:12] = _parallel_axis(b.inertia_kg_m2, b.mass_kg, b.mass_centre_offset_m)
-    start = 12
-    for array, m in zip(design.arrays, counts):
+    M[PAYLOAD_TRANSLATION, PAYLOAD_TRANSLATION] = p.mass_kg * np.eye(3)
+    M[PAYLOAD_TRANSLATION, PAYLOAD_ROTATION] = -skew(S_p)
+    M[PAYLOAD_ROTATION, PAYLOAD_TRANSLATION] = skew(S_p)
+    M[PAYLOAD_ROTATION, PAYLOAD_ROTATION] = _parallel_axis(p.inertia_kg_m2, p.mass_kg, p.mass_centre_offset_m)
+    M[BUS_TRANSLATION, BUS_TRANSLATION] = b.mass_kg * np.eye(3)
+    M[BUS_TRANSLATION, BUS_ROTATION] = -skew(S_b)
+    M[BUS_ROTATION, BUS_TRANSLATION] = skew(S_b)
+    M[BUS_ROTATION, BUS_ROTATION] = _parallel_axis(b.inertia_kg_m2, b.mass_kg, b.mass_centre_offset_m)
+    for j, (array, m) in enumerate(zip(design.arrays, counts)):
         Pb, Hb = body_frame_coupling(array)
-        sl = slice(start, start + m)
-        M[6:9, sl] = Pb
-        M[sl, 6:9] = Pb.T
-        M[9:12, sl] = Hb
-        M[sl, 9:12] = Hb.T
+        sl = array_modes(j, counts)
+        M[BUS_TRANSLATION, sl] = Pb
+        M[sl, BUS_TRANSLATION] = Pb.T
+        M[BUS_ROTATION, sl] = Hb
+        M[sl, BUS_ROTATION] = Hb.T
         M[sl, sl] = np.eye(m)
-        start += m
     return M
 
 
@@ -96,9 +97,9 @@ def check_struts_constrain(design, source=None):
     modes (the free-floating pair); more means some relative motion meets no strut.
     """
     K_unit, _ = strut_basis(design)
-    K12 = K_unit.sum(axis=0)[:12, :12]
+    K12 = K_unit.sum(axis=0)[:RIGID_DOFS, :RIGID_DOFS]
     eigs = np.linalg.eigvalsh(K12)
-    zero = int(np.sum(eigs <= 1e-9 * eigs.max())) if eigs.max() > 0 else 12
+    zero = int(np.sum(eigs <= 1e-9 * eigs.max())) if eigs.max() > 0 else RIGID_DOFS
     if zero != 6:
         raise DesignError(
             f"expected struts that fix the payload to the bus (6 zero modes of the pair), found {zero} zero "
@@ -117,7 +118,7 @@ def strut_basis(design):
         K_e = sum_i k_i E_unit[i] (Eq. 12).
     """
     counts = _mode_counts(design)
-    n = 12 + sum(counts)
+    n = dof_count(counts)
     s = strut_directions(design.struts)
     r_db = np.asarray(design.bus.base_platform_offset_m, float)
     N = design.struts.count
@@ -125,15 +126,15 @@ def strut_basis(design):
     E_unit = np.zeros((N, 6, n))
     for i in range(N):
         G = np.zeros((3, n))
-        G[:, 0:3] = np.eye(3)
-        G[:, 3:6] = -skew(design.struts.upper_joints_m[i])
-        G[:, 6:9] = -np.eye(3)
+        G[:, PAYLOAD_TRANSLATION] = np.eye(3)
+        G[:, PAYLOAD_ROTATION] = -skew(design.struts.upper_joints_m[i])
+        G[:, BUS_TRANSLATION] = -np.eye(3)
         lever = design.struts.lower_joints_m[i] + r_db
-        G[:, 9:12] = skew(lever)
+        G[:, BUS_ROTATION] = skew(lever)
         J = np.outer(s[i], s[i]) @ G  # J_i of Eq. 10
         K_unit[i] = G.T @ np.outer(s[i], s[i]) @ G
-        E_unit[i, 0:3] = J
-        E_unit[i, 3:6] = skew(lever) @ J
+        E_unit[i, FORCE] = J
+        E_unit[i, TORQUE] = skew(lever) @ J
     return K_unit, E_unit
 
 
@@ -143,14 +144,14 @@ def rigid_body_modes(design):
     Columns 0-2 translate everything; columns 3-5 rotate everything about o_b. Array modal
     coordinates stay zero because they are measured relative to the bus.
     """
-    n = 12 + sum(_mode_counts(design))
+    n = dof_count(_mode_counts(design))
     r_u = np.asarray(design.bus.base_platform_offset_m, float) + [0.0, 0.0, design.struts.joint_plane_separation_m]
     Phi = np.zeros((n, 6))
-    Phi[0:3, 0:3] = np.eye(3)
-    Phi[6:9, 0:3] = np.eye(3)
-    Phi[0:3, 3:6] = -skew(r_u)  # t = phi x r_u
-    Phi[3:6, 3:6] = np.eye(3)
-    Phi[9:12, 3:6] = np.eye(3)
+    Phi[PAYLOAD_TRANSLATION, RIGID_TRANSLATION] = np.eye(3)
+    Phi[BUS_TRANSLATION, RIGID_TRANSLATION] = np.eye(3)
+    Phi[PAYLOAD_TRANSLATION, RIGID_ROTATION] = -skew(r_u)  # t = phi x r_u
+    Phi[PAYLOAD_ROTATION, RIGID_ROTATION] = np.eye(3)
+    Phi[BUS_ROTATION, RIGID_ROTATION] = np.eye(3)
     return Phi
 
 
@@ -223,6 +224,7 @@ class StructuralModel:
         return A, B, C, np.zeros((6, 6))
 
 
+
 class _NumpyOps:
     """Array operations for :func:`assemble` with numpy (CasADi supplies its own)."""
 
@@ -275,13 +277,14 @@ def parametric_structure(design):
     M = mass_matrix(design)
     K_unit, E_unit = strut_basis(design)
     n = M.shape[0]
-    m_total = n - 12
+    m_total = n - RIGID_DOFS
     S = np.zeros((n, m_total))
-    S[12 + np.arange(m_total), np.arange(m_total)] = 1.0
+    S[MODES, :] = np.eye(m_total)
     f = np.concatenate([np.asarray(a.frequencies_hz, float) for a in design.arrays] or [np.zeros(0)])
     ratio = f / f.min() if len(f) else f
     U = np.zeros((n, 6))
-    U[0:6, 0:6] = np.eye(6)
+    U[PAYLOAD_TRANSLATION, FORCE] = np.eye(3)
+    U[PAYLOAD_ROTATION, TORQUE] = np.eye(3)
     Phi = rigid_body_modes(design)
     Q = scipy.linalg.null_space((M @ Phi).T)
     return ParametricStructure(M, K_unit, E_unit, S, ratio, U, Phi, Q)
