@@ -175,3 +175,13 @@ def test_unstable_closed_loop_is_reported_not_raised():
     assert ev.closed_loop_stable is False
     row = [r for r in ev.requirements if r.name == "closed_loop_spectral_abscissa"][0]
     assert row.value > 0 and not row.passed and not ev.feasible
+
+
+def test_pid_gains_are_the_papers():
+    # Sect. 3.2 of the seed paper: K_p = 2000, K_i = 0.1, K_d = 3200 on every axis
+    from vipopt.margins import pid_gains
+
+    kp, ki, kd = pid_gains(paper_design().controller)
+    for got, want in ((kp, 2000.0), (ki, 0.1), (kd, 3200.0)):
+        assert got.dtype == float and got.shape == (3,)
+        assert_allclose(got, want, rtol=0)

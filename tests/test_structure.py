@@ -71,3 +71,41 @@ def test_momentum_conservation_under_free_vibration():
     p0 = momentum(X0)
     for t in (0.01, 0.1, 0.5):
         assert_allclose(momentum(expm(A * t) @ X0), p0, rtol=1e-8, atol=1e-8 * np.abs(p0).max())
+
+
+def test_parallel_axis_inertia_against_point_masses():
+    # a cloud of point masses: the inertia about the origin summed directly equals the inertia
+    # about the mass centre shifted by the parallel-axis theorem; stacks broadcast
+    from vipopt.structure import parallel_axis_inertia
+
+    rng = np.random.default_rng(7)
+    m = rng.uniform(0.5, 2.0, 40)
+    r = rng.normal(size=(40, 3)) + [0.3, -0.1, 0.7]
+
+    def inertia(points):
+        return sum(mi * (p @ p * np.eye(3) - np.outer(p, p)) for mi, p in zip(m, points))
+
+    c = (m[:, None] * r).sum(axis=0) / m.sum()
+    I_cm = inertia(r - c)
+    assert_allclose(parallel_axis_inertia(I_cm, m.sum(), c), inertia(r), rtol=1e-13)
+    stacked = parallel_axis_inertia(np.stack([I_cm, 2 * I_cm]), m.sum(), c)
+    assert_allclose(stacked[1], 2 * I_cm + (inertia(r) - I_cm), rtol=1e-13)
+
+
+@pytest.mark.parametrize("seed", [None, 3])
+def test_rigid_rotation_gain_is_the_inverse_system_inertia(seed):
+    # A pure torque spins the free-floating pair about its joint mass centre: theta_b'' = I_sys^-1 T,
+    # with I_sys the inertia of payload and bus about their common mass centre (arrays are part of
+    # the bus's rigid inertia; their modal coordinates are zero in a rigid-body motion)
+    from vipopt.structure import parallel_axis_inertia, parametric_structure, rigid_rotation_gain
+
+    d = paper_design() if seed is None else _random_design(seed)
+    p, b = d.payload, d.bus
+    r_u = np.asarray(b.base_platform_offset_m, float) + [0.0, 0.0, d.struts.joint_plane_separation_m]
+    r_p = r_u + np.asarray(p.mass_centre_offset_m, float)
+    r_b = np.asarray(b.mass_centre_offset_m, float)
+    r_c = (p.mass_kg * r_p + b.mass_kg * r_b) / (p.mass_kg + b.mass_kg)
+    I_sys = (parallel_axis_inertia(p.inertia_kg_m2, p.mass_kg, r_p - r_c)
+             + parallel_axis_inertia(b.inertia_kg_m2, b.mass_kg, r_b - r_c))
+    assert_allclose(rigid_rotation_gain(build_model(d)), np.linalg.inv(I_sys), rtol=1e-10)
+    assert_allclose(rigid_rotation_gain(parametric_structure(d)), np.linalg.inv(I_sys), rtol=1e-10)

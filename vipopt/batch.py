@@ -30,8 +30,8 @@ import numpy as np
 
 from .design import AXES, DIRECTIONS
 from .layout import BUS_ROTATION, RIGID_DOFS, TORQUE
-from .margins import closed_loop_matrix, plant_realisation
-from .structure import first_order, parametric_structure, rigid_body_modes
+from .margins import closed_loop_matrix, pid_gains, plant_realisation
+from .structure import first_order, parallel_axis_inertia, parametric_structure, rigid_body_modes
 
 __all__ = ["BatchInputs", "BatchResult", "evaluate_batch", "inputs_from_designs"]
 
@@ -152,9 +152,8 @@ class _Modal:
         n = ps.M.shape[0]
         M = np.broadcast_to(ps.M, (N, n, n)).copy()
         if inputs.bus_inertia_kg_m2 is not None:
-            c_b = np.asarray(base.bus.mass_centre_offset_m, float)
-            shift = base.bus.mass_kg * (c_b @ c_b * np.eye(3) - np.outer(c_b, c_b))
-            M[:, BUS_ROTATION, BUS_ROTATION] = np.asarray(inputs.bus_inertia_kg_m2, float) + shift
+            M[:, BUS_ROTATION, BUS_ROTATION] = parallel_axis_inertia(inputs.bus_inertia_kg_m2, base.bus.mass_kg,
+                                                                     base.bus.mass_centre_offset_m)
         k = np.asarray(inputs.stiffness_n_per_m, float)
         c = np.asarray(inputs.damping_n_s_per_m, float)
         K = np.einsum("ni,ijk->njk", k, ps.K_unit)
@@ -192,10 +191,7 @@ class _Modal:
             self.res_diag[undamped[:, None, :] & (mag <= 1e-9 * scale)] = 0.0
         self.M, self.K, self.C, self.U, self.Phi = M, K, C, ps.U, Phi
         self.loop_model = base.controller.loop_model
-        ctrl = base.controller
-        self.kp = np.asarray(ctrl.proportional_gain_n_m_per_rad, float)
-        self.ki = np.asarray(ctrl.integral_gain_n_m_per_rad_s, float)
-        self.kd = np.asarray(ctrl.derivative_gain_n_m_s_per_rad, float)
+        self.kp, self.ki, self.kd = pid_gains(base.controller)
 
 
 def _modal_grid(lam, w, res, deriv=False, block=32):

@@ -43,12 +43,34 @@ from scipy.optimize import brentq
 from .design import AXES
 from .layout import BUS_ROTATION, RIGID_TRANSLATION, TORQUE
 from .statespace import FlexibleSystem
-from .structure import build_model, first_order
+from .structure import build_model, first_order, rigid_rotation_gain
 
-__all__ = ["AttitudeLoop", "AxisMargins", "loop_margins", "pid_response", "plant_realisation",
+__all__ = ["AttitudeLoop", "AxisMargins", "loop_margins", "pid_gains", "pid_response", "plant_realisation",
            "closed_loop_matrix"]
 
 TWO_PI = 2.0 * np.pi
+
+
+def pid_gains(controller):
+    """The per-axis PID gains of a controller as float arrays.
+
+    Parameters
+    ----------
+    controller : Controller
+        ``design.controller``.
+
+    Returns
+    -------
+    kp : ndarray, shape (3,)
+        Proportional gains K_p (N m/rad), axes x, y, z.
+    ki : ndarray, shape (3,)
+        Integral gains K_i (N m/(rad s)).
+    kd : ndarray, shape (3,)
+        Derivative gains K_d (N m s/rad).
+    """
+    return (np.asarray(controller.proportional_gain_n_m_per_rad, float),
+            np.asarray(controller.integral_gain_n_m_per_rad_s, float),
+            np.asarray(controller.derivative_gain_n_m_s_per_rad, float))
 
 
 def pid_response(omega_rad_s, kp, ki, kd):
@@ -326,10 +348,7 @@ class AttitudeLoop:
         self.loop_model = design.controller.loop_model if loop_model is None else loop_model
         if self.loop_model not in ("coupled", "cascade"):
             raise ValueError(f"loop_model: expected 'coupled' or 'cascade', found {self.loop_model!r}")
-        ctrl = design.controller
-        self.kp = np.asarray(ctrl.proportional_gain_n_m_per_rad, float)
-        self.ki = np.asarray(ctrl.integral_gain_n_m_per_rad_s, float)
-        self.kd = np.asarray(ctrl.derivative_gain_n_m_s_per_rad, float)
+        self.kp, self.ki, self.kd = pid_gains(design.controller)
         self._fs = FlexibleSystem(self.model)
         self._build_plant_realisation()
 
@@ -342,8 +361,7 @@ class AttitudeLoop:
                                                   m.rigid_modes, A_f[None], B_f[None], C_f[None])
         if self.loop_model == "coupled":
             # exact frequency response: rigid rotation analytically plus the flexible subspace
-            Phi = m.rigid_modes
-            self._rigid_gain = Phi[BUS_ROTATION] @ np.linalg.solve(Phi.T @ m.M @ Phi, Phi.T @ m.U[:, TORQUE])
+            self._rigid_gain = rigid_rotation_gain(m)
             self._flex_out = m.flexible_basis[BUS_ROTATION]
         else:
             self._Ib_inv = np.linalg.inv(m.M[BUS_ROTATION, BUS_ROTATION])

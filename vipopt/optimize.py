@@ -39,7 +39,8 @@ import numpy as np
 
 from .design import AXES, DIRECTIONS
 from .layout import BUS_ROTATION, TORQUE
-from .structure import assemble, parametric_structure
+from .margins import pid_gains
+from .structure import assemble, parametric_structure, rigid_rotation_gain
 
 __all__ = ["DesignVariable", "CoDesignProblem", "OptimizationResult", "OBJECTIVES", "VARIABLES",
            "SymbolicModel"]
@@ -161,15 +162,11 @@ class SymbolicModel:
         self.Kef = K_e @ Q
         self.Cef = C_e @ Q
         self.K, self.C, self.K_e, self.C_e = K, C, K_e, C_e
-        Phi = ps.rigid_modes
-        self.rigid_gain = ca.DM(Phi[BUS_ROTATION] @ np.linalg.solve(Phi.T @ ps.M @ Phi, Phi.T @ ps.U[:, TORQUE]))
+        self.rigid_gain = ca.DM(rigid_rotation_gain(ps))
         self.flex_theta = ca.DM(ps.flexible_basis[BUS_ROTATION])
         self.Ib_inv = ca.DM(np.linalg.inv(ps.M[BUS_ROTATION, BUS_ROTATION]))
-        ctrl = design.controller
-        self.kp = np.asarray(ctrl.proportional_gain_n_m_per_rad, float)
-        self.ki = np.asarray(ctrl.integral_gain_n_m_per_rad_s, float)
-        self.kd = np.asarray(ctrl.derivative_gain_n_m_s_per_rad, float)
-        self.loop_model = ctrl.loop_model
+        self.kp, self.ki, self.kd = pid_gains(design.controller)
+        self.loop_model = design.controller.loop_model
 
     def flexible_solution(self, w):
         """(Re, Im) of the modal response eta = Z(jw)^-1 U_f, shape (n - 6, 6)."""

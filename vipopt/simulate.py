@@ -55,6 +55,7 @@ from .errors import DesignError
 from .geometry import skew
 from .layout import (BUS_ROTATION, BUS_TRANSLATION, MODES, PAYLOAD_ROTATION, PAYLOAD_TRANSLATION, RIGID_DOFS,
                      RIGID_ROTATION, RIGID_TRANSLATION, TORQUE, dof_count)
+from .margins import pid_gains
 from .structure import build_model, first_order
 
 __all__ = ["simulate", "SimulationResult", "Jitter", "LinearPlant", "linear_plant", "rigid_mount_reduction",
@@ -168,12 +169,6 @@ def linear_plant(design, mounting="vip", model=None):
                        np.arange(6)[RIGID_ROTATION], trans)
 
 
-def _pid(design):
-    c = design.controller
-    return (np.asarray(c.proportional_gain_n_m_per_rad, float), np.asarray(c.integral_gain_n_m_per_rad_s, float),
-            np.asarray(c.derivative_gain_n_m_s_per_rad, float))
-
-
 def harmonic_rate_response(design, mounting="vip", gimbal_angles_rad=None, controller=True, model=None):
     """Steady-state bus-rate phasors at every disturbance harmonic, from the frequency domain.
 
@@ -203,7 +198,7 @@ def harmonic_rate_response(design, mounting="vip", gimbal_angles_rad=None, contr
     plant = linear_plant(design, mounting, model)
     D = imbalance_phasors(cl, delta)
     w_all = cl.rotor_speed_rad_s * np.asarray(cl.harmonic_numbers, float)
-    kp, ki, kd = _pid(design)
+    kp, ki, kd = pid_gains(design.controller)
     n = plant.M.shape[0]
     Sb = np.zeros((3, n))
     Sb[np.arange(3), plant.bus_rotation] = 1.0
@@ -360,7 +355,7 @@ def _harmonic_integral(A, B, w, h):
 
 def _sampled_loop_radius(plant, design, T):
     """Spectral radius of the linearised sampled loop (translations removed)."""
-    kp, ki, kd = _pid(design)
+    kp, ki, kd = pid_gains(design.controller)
     Q, _ = np.linalg.qr(plant.M @ plant.translations, mode="complete")
     W = Q[:, 3:]
     A, B = first_order(W.T @ plant.M @ W, W.T @ plant.C @ W, W.T @ plant.K @ W, W.T @ plant.U[:, TORQUE])
@@ -473,7 +468,7 @@ def simulate(design, duration_s=100.0, step_s=5e-4, control_step_s=5e-3, mountin
     Phi_T, Gam_T = Phi_j[N], Gam_j[N][:, TORQUE]
     Psi_T = np.concatenate(list(Psi_j[N]), axis=1)                         # (ns, H*6)
 
-    kp, ki, kd = _pid(design)
+    kp, ki, kd = pid_gains(design.controller)
     pattern = _PhasorPattern(cl)
     bus = plant.bus_rotation
 

@@ -31,12 +31,29 @@ from .layout import (BUS_ROTATION, BUS_TRANSLATION, FORCE, MODES, PAYLOAD_ROTATI
                      RIGID_ROTATION, RIGID_TRANSLATION, TORQUE, array_modes, dof_count)
 
 __all__ = ["StructuralModel", "build_model", "check_mass_matrix", "mass_matrix", "strut_basis",
-           "ParametricStructure", "parametric_structure", "assemble", "first_order"]
+           "ParametricStructure", "parametric_structure", "assemble", "first_order", "parallel_axis_inertia",
+           "rigid_rotation_gain"]
 
 
-def _parallel_axis(inertia_cm, mass, offset):
-    c = np.asarray(offset, float)
-    return np.asarray(inertia_cm, float) + mass * (c @ c * np.eye(3) - np.outer(c, c))
+def parallel_axis_inertia(inertia_cm_kg_m2, mass_kg, offset_m):
+    """Inertia about a point from the inertia about the mass centre.
+
+    Parameters
+    ----------
+    inertia_cm_kg_m2 : array_like, shape (..., 3, 3)
+        Inertia about the mass centre (kg m^2); leading dimensions broadcast.
+    mass_kg : float
+        Mass (kg).
+    offset_m : array_like, shape (3,)
+        Mass centre from the reference point (m).
+
+    Returns
+    -------
+    ndarray, shape (..., 3, 3)
+        I_cm + m (c^T c E_3 - c c^T) (kg m^2), the parallel-axis theorem.
+    """
+    c = np.asarray(offset_m, float)
+    return np.asarray(inertia_cm_kg_m2, float) + mass_kg * (c @ c * np.eye(3) - np.outer(c, c))
 
 
 def _mode_counts(design):
@@ -59,11 +76,11 @@ def mass_matrix(design):
     M[PAYLOAD_TRANSLATION, PAYLOAD_TRANSLATION] = p.mass_kg * np.eye(3)
     M[PAYLOAD_TRANSLATION, PAYLOAD_ROTATION] = -skew(S_p)
     M[PAYLOAD_ROTATION, PAYLOAD_TRANSLATION] = skew(S_p)
-    M[PAYLOAD_ROTATION, PAYLOAD_ROTATION] = _parallel_axis(p.inertia_kg_m2, p.mass_kg, p.mass_centre_offset_m)
+    M[PAYLOAD_ROTATION, PAYLOAD_ROTATION] = parallel_axis_inertia(p.inertia_kg_m2, p.mass_kg, p.mass_centre_offset_m)
     M[BUS_TRANSLATION, BUS_TRANSLATION] = b.mass_kg * np.eye(3)
     M[BUS_TRANSLATION, BUS_ROTATION] = -skew(S_b)
     M[BUS_ROTATION, BUS_TRANSLATION] = skew(S_b)
-    M[BUS_ROTATION, BUS_ROTATION] = _parallel_axis(b.inertia_kg_m2, b.mass_kg, b.mass_centre_offset_m)
+    M[BUS_ROTATION, BUS_ROTATION] = parallel_axis_inertia(b.inertia_kg_m2, b.mass_kg, b.mass_centre_offset_m)
     for j, (array, m) in enumerate(zip(design.arrays, counts)):
         Pb, Hb = body_frame_coupling(array)
         sl = array_modes(j, counts)
@@ -153,6 +170,33 @@ def rigid_body_modes(design):
     Phi[PAYLOAD_ROTATION, RIGID_ROTATION] = np.eye(3)
     Phi[BUS_ROTATION, RIGID_ROTATION] = np.eye(3)
     return Phi
+
+
+def rigid_rotation_gain(model):
+    """Rigid-body part of the bus attitude's response to a CMG torque.
+
+    The six rigid-body modes Phi answer a payload wrench U u with Phi (Phi^T M Phi)^-1 Phi^T U u
+    of acceleration; this returns the block from the torque on the payload to theta_b''. A pure
+    torque spins payload and bus about their common mass centre, so the block is the inverse of
+    their inertia about it.
+
+    Parameters
+    ----------
+    model : StructuralModel or ParametricStructure
+        Supplies ``M``, ``U`` and ``rigid_modes``.
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+        Phi_b (Phi^T M Phi)^-1 Phi^T U_T (1/(kg m^2)), with Phi_b the theta_b rows of Phi and
+        U_T the torque columns of U; theta_b = -gain T / w^2 at frequency w (rad/s).
+
+    References
+    ----------
+    Eq. 11 (M and the payload rows of U), seed paper.
+    """
+    Phi = model.rigid_modes
+    return Phi[BUS_ROTATION] @ np.linalg.solve(Phi.T @ model.M @ Phi, Phi.T @ model.U[:, TORQUE])
 
 
 def first_order(M, C, K, U):
