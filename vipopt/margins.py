@@ -425,6 +425,40 @@ class AttitudeLoop:
             C[0, n + ints.index(i)] = self.ki[i]
         return A_i, B, C
 
+    def to_control(self, axis):
+        """L_i(s) of one axis as a python-control state-space system.
+
+        The loop is broken at axis i's actuator with the other two axes closed; the realisation
+        is :meth:`loop_realisation` with D = 0.
+
+        Parameters
+        ----------
+        axis : {"x", "y", "z"} or int
+
+        Returns
+        -------
+        control.StateSpace
+            SISO, named ``attitude_loop_<axis>_<loop_model>``. Input ``torque_<axis>_n_m``: the
+            torque injected at axis i's actuator (N m). Output ``pid_torque_<axis>_n_m``: the
+            torque the axis's PID then commands (N m), without the feedback's minus sign, so
+            that L_i = output / input.
+
+        Notes
+        -----
+        Take margins of this system from its frequency response (``control.frd`` of
+        ``control.frequency_response``), not through ``control.stability_margins`` on it
+        directly: that converts to a transfer function, which is ill-conditioned at this order
+        (model-notes.md). In the coupled realisation the bus attitude's double integrator is
+        split by rounding into poles near +-5e-7 rad/s, which moves L_i by (5e-7 / w)^2
+        relative at w (rad/s); :meth:`loop_response` treats it exactly.
+        """
+        import control
+
+        i = AXES.index(axis) if isinstance(axis, str) else int(axis)
+        a = AXES[i]
+        A, B, C = self.loop_realisation(i)
+        return control.ss(A, B, C, np.zeros((1, 1)), inputs=[f"torque_{a}_n_m"], outputs=[f"pid_torque_{a}_n_m"],
+                          name=f"attitude_loop_{a}_{self.loop_model}")
 
     def closed_loop_eigenvalues(self):
         """Eigenvalues of the closed loop with all three axes closed (1/s)."""

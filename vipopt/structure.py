@@ -28,7 +28,7 @@ from .arrays import body_frame_coupling
 from .errors import DesignError
 from .geometry import skew, strut_directions
 from .layout import (BUS_ROTATION, BUS_TRANSLATION, FORCE, MODES, PAYLOAD_ROTATION, PAYLOAD_TRANSLATION, RIGID_DOFS,
-                     RIGID_ROTATION, RIGID_TRANSLATION, TORQUE, array_modes, dof_count)
+                     RIGID_ROTATION, RIGID_TRANSLATION, TORQUE, WRENCH_NAMES, array_modes, dof_count)
 
 __all__ = ["StructuralModel", "build_model", "check_mass_matrix", "mass_matrix", "strut_basis",
            "ParametricStructure", "parametric_structure", "assemble", "first_order", "parallel_axis_inertia",
@@ -267,6 +267,33 @@ class StructuralModel:
         C = np.hstack([self.K_e @ Q, self.C_e @ Q])
         return A, B, C, np.zeros((6, 6))
 
+    def to_control(self, name="transmissibility"):
+        """G(s) of Eq. 14 as a python-control state-space system.
+
+        The realisation is :meth:`flexible_state_space` (exact down to 0 Hz; the rigid-body
+        modes do not reach the bus wrench).
+
+        Parameters
+        ----------
+        name : str
+            System name.
+
+        Returns
+        -------
+        control.StateSpace
+            Inputs ``force_x_n`` ... ``torque_z_n_m``: the CMG force (N) and torque about o_u
+            (N m) on the payload. Outputs ``bus_force_x_n`` ... ``bus_torque_z_n_m``: the
+            force (N) and torque about o_b (N m) reaching the bus.
+
+        References
+        ----------
+        Eqs. 12-14, seed paper.
+        """
+        import control
+
+        A, B, C, D = self.flexible_state_space()
+        return control.ss(A, B, C, D, inputs=list(WRENCH_NAMES), outputs=["bus_" + n for n in WRENCH_NAMES],
+                          name=name)
 
 
 class _NumpyOps:
