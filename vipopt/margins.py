@@ -41,13 +41,36 @@ import scipy.linalg
 from scipy.optimize import brentq
 
 from .design import AXES
+from .layout import BUS_ROTATION, RIGID_TRANSLATION, TORQUE
 from .statespace import FlexibleSystem
-from .structure import build_model, first_order
+from .structure import build_model, first_order, rigid_rotation_gain
 
-__all__ = ["AttitudeLoop", "AxisMargins", "loop_margins", "pid_response", "plant_realisation",
+__all__ = ["AttitudeLoop", "AxisMargins", "loop_margins", "pid_gains", "pid_response", "plant_realisation",
            "closed_loop_matrix"]
 
 TWO_PI = 2.0 * np.pi
+
+
+def pid_gains(controller):
+    """The per-axis PID gains of a controller as float arrays.
+
+    Parameters
+    ----------
+    controller : Controller
+        ``design.controller``.
+
+    Returns
+    -------
+    kp : ndarray, shape (3,)
+        Proportional gains K_p (N m/rad), axes x, y, z.
+    ki : ndarray, shape (3,)
+        Integral gains K_i (N m/(rad s)).
+    kd : ndarray, shape (3,)
+        Derivative gains K_d (N m s/rad).
+    """
+    return (np.asarray(controller.proportional_gain_n_m_per_rad, float),
+            np.asarray(controller.integral_gain_n_m_per_rad_s, float),
+            np.asarray(controller.derivative_gain_n_m_s_per_rad, float))
 
 
 def pid_response(omega_rad_s, kp, ki, kd):
@@ -267,21 +290,21 @@ def plant_realisation(loop_model, M, C, K, U, rigid_modes, A_f, B_f, C_f):
     """
     N = M.shape[0]
     if loop_model == "coupled":
-        Qfull, _ = np.linalg.qr(M @ rigid_modes[:, 0:3], mode="complete")
+        Qfull, _ = np.linalg.qr(M @ rigid_modes[:, RIGID_TRANSLATION], mode="complete")
         W = Qfull[:, :, 3:]
         Wt = np.swapaxes(W, 1, 2)
-        A, B = first_order(Wt @ M @ W, Wt @ C @ W, Wt @ K @ W, Wt @ U[:, 3:6])
+        A, B = first_order(Wt @ M @ W, Wt @ C @ W, Wt @ K @ W, Wt @ U[:, TORQUE])
         nw = W.shape[2]
-        C_theta = np.concatenate([W[:, 9:12, :], np.zeros((N, 3, nw))], axis=2)
-        C_rate = np.concatenate([np.zeros((N, 3, nw)), W[:, 9:12, :]], axis=2)
+        C_theta = np.concatenate([W[:, BUS_ROTATION, :], np.zeros((N, 3, nw))], axis=2)
+        C_rate = np.concatenate([np.zeros((N, 3, nw)), W[:, BUS_ROTATION, :]], axis=2)
         return A, B, C_theta, C_rate
     nf2 = A_f.shape[1]
-    Ib_inv = np.linalg.inv(M[:, 9:12, 9:12])
+    Ib_inv = np.linalg.inv(M[:, BUS_ROTATION, BUS_ROTATION])
     A = np.zeros((N, nf2 + 6, nf2 + 6))
     A[:, :nf2, :nf2] = A_f
     A[:, nf2:nf2 + 3, nf2 + 3:] = np.eye(3)
-    A[:, nf2 + 3:, :nf2] = Ib_inv @ C_f[:, 3:6, :]
-    B = np.concatenate([B_f[:, :, 3:6], np.zeros((N, 6, 3))], axis=1)
+    A[:, nf2 + 3:, :nf2] = Ib_inv @ C_f[:, TORQUE, :]
+    B = np.concatenate([B_f[:, :, TORQUE], np.zeros((N, 6, 3))], axis=1)
     C_theta = np.zeros((N, 3, nf2 + 6))
     C_theta[:, :, nf2:nf2 + 3] = np.eye(3)
     C_rate = np.zeros((N, 3, nf2 + 6))
@@ -325,10 +348,7 @@ class AttitudeLoop:
         self.loop_model = design.controller.loop_model if loop_model is None else loop_model
         if self.loop_model not in ("coupled", "cascade"):
             raise ValueError(f"loop_model: expected 'coupled' or 'cascade', found {self.loop_model!r}")
-        ctrl = design.controller
-        self.kp = np.asarray(ctrl.proportional_gain_n_m_per_rad, float)
-        self.ki = np.asarray(ctrl.integral_gain_n_m_per_rad_s, float)
-        self.kd = np.asarray(ctrl.derivative_gain_n_m_s_per_rad, float)
+        self.kp, self.ki, self.kd = pid_gains(design.controller)
         self._fs = FlexibleSystem(self.model)
         self._build_plant_realisation()
 
@@ -341,11 +361,10 @@ class AttitudeLoop:
                                                   m.rigid_modes, A_f[None], B_f[None], C_f[None])
         if self.loop_model == "coupled":
             # exact frequency response: rigid rotation analytically plus the flexible subspace
-            Phi = m.rigid_modes
-            self._rigid_gain = Phi[9:12] @ np.linalg.solve(Phi.T @ m.M @ Phi, Phi.T @ m.U[:, 3:6])
-            self._flex_out = m.flexible_basis[9:12]
+            self._rigid_gain = rigid_rotation_gain(m)
+            self._flex_out = m.flexible_basis[BUS_ROTATION]
         else:
-            self._Ib_inv = np.linalg.inv(m.M[9:12, 9:12])
+            self._Ib_inv = np.linalg.inv(m.M[BUS_ROTATION, BUS_ROTATION])
         self.A_plant, self.B_plant, self.C_theta, self.C_rate = A[0], B[0], C_theta[0], C_rate[0]
 
     def plant_response(self, omega_rad_s):
@@ -354,9 +373,9 @@ class AttitudeLoop:
         with np.errstate(divide="ignore", invalid="ignore"):
             if self.loop_model == "coupled":
                 # the flexible part is the modal response of the torque inputs
-                eta = self._fs.modal_response(w, slice(3, 6))
+                eta = self._fs.modal_response(w, TORQUE)
                 return -self._rigid_gain / (w[:, None, None] ** 2) + self._flex_out @ eta
-            G = self._fs.response(w, inputs=slice(3, 6), outputs=slice(3, 6))
+            G = self._fs.response(w, inputs=TORQUE, outputs=TORQUE)
             return -(self._Ib_inv @ G) / (w[:, None, None] ** 2)
 
     # --- loops -----------------------------------------------------------------------------
@@ -405,6 +424,41 @@ class AttitudeLoop:
         if self.ki[i] != 0.0:
             C[0, n + ints.index(i)] = self.ki[i]
         return A_i, B, C
+
+    def to_control(self, axis):
+        """L_i(s) of one axis as a python-control state-space system.
+
+        The loop is broken at axis i's actuator with the other two axes closed; the realisation
+        is :meth:`loop_realisation` with D = 0.
+
+        Parameters
+        ----------
+        axis : {"x", "y", "z"} or int
+
+        Returns
+        -------
+        control.StateSpace
+            SISO, named ``attitude_loop_<axis>_<loop_model>``. Input ``torque_<axis>_n_m``: the
+            torque injected at axis i's actuator (N m). Output ``pid_torque_<axis>_n_m``: the
+            torque the axis's PID then commands (N m), without the feedback's minus sign, so
+            that L_i = output / input.
+
+        Notes
+        -----
+        Take margins of this system from its frequency response (``control.frd`` of
+        ``control.frequency_response``), not through ``control.stability_margins`` on it
+        directly: that converts to a transfer function, which is ill-conditioned at this order
+        (model-notes.md). In the coupled realisation the bus attitude's double integrator is
+        split by rounding into poles near +-5e-7 rad/s, which moves L_i by (5e-7 / w)^2
+        relative at w (rad/s); :meth:`loop_response` treats it exactly.
+        """
+        import control
+
+        i = AXES.index(axis) if isinstance(axis, str) else int(axis)
+        a = AXES[i]
+        A, B, C = self.loop_realisation(i)
+        return control.ss(A, B, C, np.zeros((1, 1)), inputs=[f"torque_{a}_n_m"], outputs=[f"pid_torque_{a}_n_m"],
+                          name=f"attitude_loop_{a}_{self.loop_model}")
 
     def closed_loop_eigenvalues(self):
         """Eigenvalues of the closed loop with all three axes closed (1/s)."""
