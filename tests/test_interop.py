@@ -126,7 +126,7 @@ def _control_margins(sys, w):
 @pytest.mark.parametrize("loop_model", ["coupled", "cascade"])
 def test_python_control_margins_agree(any_design, loop_model):
     # Through the frequency response (an FRD on a dense grid), not through a transfer function:
-    # at 40 states the ss -> tf conversion is ill-conditioned (model-notes.md), and it does give
+    # at 40 states the ss -> tf conversion is ill-conditioned (docs/model.md, "python-control"), and it does give
     # wrong phase margins here. Phase crossovers: the PID's integral-action crossing near
     # 9e-4 Hz (|L| > 1, vipopt's gain_reduction_margin_db) and the one that sets the gain margin.
     loop = AttitudeLoop(any_design, loop_model=loop_model)

@@ -12,8 +12,9 @@ with the derivative acting on the measured rate (no filter). Two plants are offe
     theta_b from the full coupled model (Eqs. 7-8): the consistent plant.
 ``"cascade"``
     theta_b = (I_b s^2)^-1 G_rot(s) T_c, the rigid bus driven by the torque that the VIP
-    transmits (Eq. 14). It counts the arrays only through G_rot; model-notes.md reports that it
-    reproduces the paper's Table 1 and Fig. 6, so it is the reading used to compare with them.
+    transmits (Eq. 14). It counts the arrays only through G_rot. It reproduces the paper's
+    Table 1 z margin and Fig. 6 threshold (docs/model.md, "Which reading reproduces Table 1 and
+    Fig. 6"), so it is the reading used to compare with them.
 
 Margins are loop-at-a-time: the loop is broken at one axis's actuator with the other two axes
 closed, L_i = k_i [(E + P K_-i)^-1 P]_ii. The gain margin is the factor by which the loop gain can
@@ -448,7 +449,7 @@ class AttitudeLoop:
         Take margins of this system from its frequency response (``control.frd`` of
         ``control.frequency_response``), not through ``control.stability_margins`` on it
         directly: that converts to a transfer function, which is ill-conditioned at this order
-        (model-notes.md). In the coupled realisation the bus attitude's double integrator is
+        (docs/model.md, "python-control"). In the coupled realisation the bus attitude's double integrator is
         split by rounding into poles near +-5e-7 rad/s, which moves L_i by (5e-7 / w)^2
         relative at w (rad/s); :meth:`loop_response` treats it exactly.
         """

@@ -65,7 +65,7 @@ def mass_matrix(design):
 
     References
     ----------
-    Eq. 11 (M_1, M_2) and Eq. 8, seed paper; array coupling per model-notes.md.
+    Eq. 11 (M_1, M_2) and Eq. 8, seed paper; array coupling per docs/model.md, "Array coupling".
     """
     counts = _mode_counts(design)
     n = dof_count(counts)
@@ -409,7 +409,8 @@ def build_model(design):
 
     References
     ----------
-    Eqs. 9-12, seed paper; model-notes.md for the block rows and signs.
+    Eqs. 9-12, seed paper; docs/model.md ("Stiffness and damping matrices",
+    "Signs and the wrench reaching the bus") for the block rows and signs.
     """
     ps = parametric_structure(design)
     omega = np.concatenate([2 * np.pi * np.asarray(a.frequencies_hz, float) for a in design.arrays] or [np.zeros(0)])

@@ -145,12 +145,11 @@ def _python_control_comparison(design):
         loop = AttitudeLoop(design, loop_model=lm)
         for axis in AXES:
             ours = loop.margins(axis)
-            A, B, C = loop.loop_realisation(axis)
             entry = {"loop_model": lm, "axis": axis, "ours_gain_margin_db": ours.gain_margin_db,
                      "ours_phase_margin_deg": ours.phase_margin_deg,
                      "ours_phase_crossover_hz": ours.phase_crossover_hz,
                      "ours_gain_crossover_hz": ours.gain_crossover_hz}
-            for label, make in (("tf", lambda: control.ss(A, B, C, 0)),
+            for label, make in (("tf", lambda: loop.to_control(axis)),
                                 ("frd", lambda: control.frd(loop.loop_response(w, axis), w))):
                 try:
                     with warnings.catch_warnings():
