@@ -118,6 +118,19 @@ class AxisMargins:
                 "gain_crossover_hz": num(self.gain_crossover_hz), "phase_crossover_hz": num(self.phase_crossover_hz),
                 "bandwidth_hz": num(self.bandwidth_hz)}
 
+    def frame(self):
+        """One row: the margins, crossover frequencies, bandwidth and gain-reduction margin."""
+        import pandas as pd
+
+        return pd.DataFrame([{"gain_margin_db": self.gain_margin_db, "phase_margin_deg": self.phase_margin_deg,
+                              "gain_crossover_hz": self.gain_crossover_hz, "phase_crossover_hz": self.phase_crossover_hz,
+                              "bandwidth_hz": self.bandwidth_hz, "gain_reduction_margin_db": self.gain_reduction_margin_db}])
+
+    def __repr__(self):
+        return (f"AxisMargins(GM {self.gain_margin_db:.4g} dB at {self.phase_crossover_hz:.4g} Hz, "
+                f"PM {self.phase_margin_deg:.4g} deg at {self.gain_crossover_hz:.4g} Hz, "
+                f"bandwidth {self.bandwidth_hz:.4g} Hz)")
+
 
 # ----------------------------------------------------------------------------------------------
 # Generic SISO loop analysis

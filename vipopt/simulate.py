@@ -310,6 +310,28 @@ class SimulationResult:
     wall_time_s: float
     state: np.ndarray = None
 
+    def __repr__(self):
+        return (f"SimulationResult({self.mounting}, {self.duration_s:g} s, success={self.success}, "
+                f"{len(self.time_s)} output samples: {self.message})")
+
+    def frame(self):
+        """The bus-rate history: ``time_s`` and ``bus_rate_x_rad_s`` ... ``bus_rate_z_rad_s``."""
+        import pandas as pd
+
+        return pd.DataFrame({"time_s": self.time_s,
+                             **{f"bus_rate_{a}_rad_s": self.bus_rate_rad_s[:, j] for j, a in enumerate("xyz")}})
+
+    def to_json_dict(self):
+        """The run's outcome and scalars (not the histories; see :meth:`frame`)."""
+        num = lambda v: float(v) if np.isfinite(v) else None  # noqa: E731
+        return {"mounting": self.mounting, "success": bool(self.success), "status": int(self.status),
+                "message": self.message, "duration_s": float(self.duration_s), "step_s": float(self.step_s),
+                "control_step_s": float(self.control_step_s), "rate_limited_steps": int(self.rate_limited_steps),
+                "harmonic_freq_hz": [float(f) for f in self.harmonic_freq_hz],
+                "sampled_loop_spectral_radius": num(self.sampled_loop_spectral_radius),
+                "neglected_torque_ratio": num(self.neglected_torque_ratio), "wall_time_s": float(self.wall_time_s),
+                "final_attitude_deg": [float(a) for a in self.attitude_deg[-1]]}
+
     def jitter(self, window_s=10.0):
         """Steady-state rate jitter over the last ``window_s`` seconds (see :class:`Jitter`)."""
         t_end = float(self.time_s[-1])
