@@ -29,10 +29,10 @@ def test_evaluate_json_has_the_documented_keys():
     assert out.returncode == 0, out.stderr
     data = json.loads(out.stdout)
     assert isinstance(data["natural_frequencies_hz"], list) and len(data["natural_frequencies_hz"]) == 15
-    for key in ("corner_frequency_hz", "peak_transmissibility_above_100hz"):
+    for key in ("corner_frequency_hz", "isolation_peak"):
         assert set(data[key]) == {"x", "y", "z", "rx", "ry", "rz"}
-    assert set(data["torque_deviation_below_2hz"]) == {"rx", "ry", "rz"}
-    assert 0 < data["peak_transmissibility_above_100hz"]["rz"] < 0.1
+    assert set(data["torque_deviation"]) == {"rx", "ry", "rz"}
+    assert 0 < data["isolation_peak"]["rz"] < 0.1
 
 
 def test_evaluate_table_and_check_exit_code(capsys):

@@ -77,14 +77,15 @@ def _cmd_evaluate(args):
     from .requirements import evaluate
     from .studies.report import jsonable
 
-    ev = evaluate(load_design(args.design))
+    design = load_design(args.design)
+    ev = evaluate(design)
     if args.json:
         print(json.dumps(jsonable(ev.to_json_dict()), indent=2, allow_nan=False))
         return 0
     print("coupled modes:")
     for f, z in zip(ev.natural_frequencies_hz, ev.damping_ratios):
         print(f"  {f:10.4f} Hz   damping ratio {z:.4f}")
-    print("\ndirection  corner (Hz)  peak |G| f>=100 Hz")
+    print(f"\ndirection  corner (Hz)  peak |G| f>={design.requirements.isolation_band_min_hz:g} Hz")
     for d in DIRECTIONS:
         print(f"  {d:<8} {ev.corner_frequencies[d].freq_hz:10.3f}  {ev.isolation_peaks[d].transmissibility:12.5f}")
     print(f"\nattitude loop ({ev.loop_model}, loop-at-a-time)  closed-loop stable: {ev.closed_loop_stable}")

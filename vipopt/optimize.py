@@ -40,7 +40,7 @@ import numpy as np
 from .design import AXES, DIRECTIONS
 from .layout import BUS_ROTATION, TORQUE
 from .margins import pid_gains
-from .requirements import evaluate, group, requirement_set
+from .requirements import evaluate, group, requirement_set, slack
 from .structure import assemble, parametric_structure, rigid_rotation_gain
 
 __all__ = ["DesignVariable", "CoDesignProblem", "OptimizationResult", "Objective", "OBJECTIVES", "VARIABLES",
@@ -658,7 +658,7 @@ class CoDesignProblem:
         ev = evaluate(self.design_at(z))
         if self.objective_name == "min_isolation_peak":
             return np.array([ev.group_worst("isolation") * 1.5])
-        gm = min(m.gain_margin_db for m in ev.margins.values())
+        gm = ev.group_worst("gain_margin")
         return np.array([10 ** (-gm / 20) * 1.5 if math.isfinite(gm) else 0.5])
 
     @property
@@ -769,9 +769,14 @@ class CoDesignProblem:
         design = self.design_at(z)
         g_val = np.array(self.constraint_function(np.concatenate([z, x[self._n_z:]]), p)).ravel()
         lbg, ubg = self._bounds_for(active)
-        smooth = [{"name": lab, "value": float(v), "lower": float(a), "upper": float(b_),
-                   "slack": float(min(v - a, b_ - v))}
-                  for lab, v, a, b_ in zip(self._labels, g_val, lbg, ubg) if math.isfinite(a) or math.isfinite(b_)]
+        groups = {r.name: r.group for r in requirement_set(self.req)}
+        smooth = []
+        for lab, v, a, b_ in zip(self._labels, g_val, lbg, ubg):
+            if groups.get(lab) == "isolation" and a == 0.0:
+                a = -math.inf  # |G_ii|^2 >= 0 holds by construction: only the upper bound is a requirement
+            if math.isfinite(a) or math.isfinite(b_):
+                smooth.append({"name": lab, "value": float(v), "lower": float(a), "upper": float(b_),
+                               "slack": slack(float(v), float(a), float(b_))})
         active_names = [r.name for r in ev.requirements if _is_active(r)]
         k, c, f, zeta = self.physical(z)
         values = {}

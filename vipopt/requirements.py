@@ -85,6 +85,11 @@ class Group:
     fixed_limit: float = 0.0
     strict: bool = False
 
+    @property
+    def pass_column(self):
+        """Column of the verdict of every member together (``pass_gain_margin``)."""
+        return "pass_" + self.name
+
     def limit_value(self, requirements):
         """The limit of this group in a requirement set."""
         return self.fixed_limit if self.limit is None else float(getattr(requirements, self.limit))
@@ -365,20 +370,18 @@ class Evaluation:
         return float(worst_of(group_name, np.array([[r.value for r in self.requirements if r.group == group_name]]))[0])
 
     def frame(self):
-        """One row: every requirement's value, slack and verdict, and ``feasible`` (the
-        vocabulary's columns), plus the margins' phase margins, crossovers and bandwidths."""
+        """One row in the columns of :meth:`vipopt.batch.BatchResult.frame`: every requirement's
+        value, slack and verdict, ``feasible``, then the margins that are not requirements."""
         import pandas as pd
 
         cols = {}
         for r in self.requirements:
             cols[r.column] = [r.value]
-        for axis, m in self.margins.items():
-            cols.update({k: [v] for k, v in margin_columns(axis, m).items()})
-        for r in self.requirements:
             cols[r.requirement.slack_column] = [r.slack]
-        for r in self.requirements:
             cols[r.requirement.pass_column] = [r.passed]
         cols["feasible"] = [self.feasible]
+        for axis, m in self.margins.items():
+            cols.update({k: [v] for k, v in margin_columns(axis, m).items()})
         return pd.DataFrame(cols)
 
     def __repr__(self):
@@ -392,8 +395,8 @@ class Evaluation:
             "natural_frequencies_hz": [_num(f) for f in self.natural_frequencies_hz],
             "damping_ratios": [_num(z) for z in self.damping_ratios],
             "corner_frequency_hz": {k: _num(v.freq_hz) for k, v in self.corner_frequencies.items()},
-            "peak_transmissibility_above_100hz": {k: _num(v.transmissibility) for k, v in self.isolation_peaks.items()},
-            "torque_deviation_below_2hz": {k: _num(v.deviation) for k, v in self.torque_deviations.items()},
+            "isolation_peak": {k: _num(v.transmissibility) for k, v in self.isolation_peaks.items()},
+            "torque_deviation": {k: _num(v.deviation) for k, v in self.torque_deviations.items()},
             "margins": {k: v.to_json_dict() for k, v in self.margins.items()},
             "closed_loop_stable": bool(self.closed_loop_stable),
             "loop_model": self.loop_model,

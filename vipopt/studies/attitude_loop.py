@@ -19,6 +19,7 @@ from ..boundary import lower_threshold
 from ..design import AXES
 from ..errors import DesignError
 from ..margins import AttitudeLoop
+from ..requirements import group, group_worst, requirement_set
 from ..plots import new_figure
 from ..structure import build_model
 from .options import OptionSpec, require_increasing
@@ -83,8 +84,6 @@ class _Predicates:
 
     def __init__(self, design, fundamental_hz, loop_model):
         self.design, self.f0, self.loop_model = design, fundamental_hz, loop_model
-        self.gm_min = design.requirements.min_gain_margin_db
-        self.tq_max = design.requirements.max_torque_deviation
         self.band = design.requirements.torque_band_max_hz
 
     def _design(self, zeta):
@@ -95,11 +94,25 @@ class _Predicates:
 
     def gain_margin_ok(self, zeta):
         loop = AttitudeLoop(self._design(zeta), loop_model=self.loop_model)
-        return loop.is_stable() and min(m.gain_margin_db for m in loop.all_margins(points=600).values()) >= self.gm_min
+        return _group_holds(self.design.requirements, "gain_margin", _gain_margins(loop))
 
     def torque_ok(self, zeta):
         dev = torque_deviations(build_model(self._design(zeta)), self.band)
-        return max(v.deviation for v in dev.values()) <= self.tq_max
+        return _group_holds(self.design.requirements, "torque", {f"torque_deviation_{k}": v.deviation
+                                                                   for k, v in dev.items()})
+
+
+def _gain_margins(loop, points=600):
+    """Requirement name to gain margin (dB), -inf on every axis when the closed loop is unstable,
+    as in :func:`vipopt.requirements.evaluate`."""
+    stable = loop.is_stable()
+    return {f"gain_margin_{a}": (m.gain_margin_db if stable else -math.inf)
+            for a, m in loop.all_margins(points=points).items()}
+
+
+def _group_holds(requirements, group_name, values):
+    """Every requirement of a group holds (the vocabulary's pass rule)."""
+    return all(r.passed(values[r.name]) for r in requirement_set(requirements) if r.group == group_name)
 
 
 def _thresholds(design, fundamentals, o, quiet):
@@ -115,8 +128,8 @@ def _thresholds(design, fundamentals, o, quiet):
                      "min_damping_for_stability": st.value, "stability_status": st.status,
                      "min_damping_for_gain_margin": gm.value, "gain_margin_status": gm.status,
                      "min_damping_for_torque_band": tq.value, "torque_band_status": tq.status,
-                     "min_gain_margin_db": design.requirements.min_gain_margin_db,
-                     "max_torque_deviation": design.requirements.max_torque_deviation})
+                     "limit_min_gain_margin_db": design.requirements.min_gain_margin_db,
+                     "limit_max_torque_deviation": design.requirements.max_torque_deviation})
     return pd.DataFrame(rows)
 
 
@@ -184,25 +197,29 @@ def _map(design, o, quiet):
     zetas = np.geomspace(o["map_damping_min"], o["map_damping_max"], o["map_points"])
     rows = []
     items = [(f0, z) for f0 in f0s for z in zetas]
-    gm_min = design.requirements.min_gain_margin_db
+    req = design.requirements
+    gm_group, tq_group = group("gain_margin"), group("torque")
     for f0, z in progress(items, quiet, "feasibility map"):
         d = design.with_arrays(fundamental_hz=f0, damping_ratio=z)
         model = build_model(d)
-        tq = max(v.deviation for v in torque_deviations(model, design.requirements.torque_band_max_hz).values())
+        tq = {f"torque_deviation_{k}": v.deviation for k, v in torque_deviations(model, req.torque_band_max_hz).items()}
         for lm in LOOP_MODELS:
             loop = AttitudeLoop(d, model, loop_model=lm)
-            stable = loop.is_stable()
-            gm = min(m.gain_margin_db for m in loop.all_margins(points=600).values())
+            gm = _gain_margins(loop)
             rows.append({"array_fundamental_hz": f0, "array_damping_ratio": z, "loop_model": lm,
-                         "closed_loop_stable": stable, "min_gain_margin_db": gm,
-                         "gain_margin_ok": bool(stable and gm >= gm_min), "torque_deviation": tq,
-                         "torque_ok": bool(tq <= design.requirements.max_torque_deviation)})
+                         "closed_loop_stable": loop.is_stable(),
+                         gm_group.worst_column: float(group_worst(req, gm, "gain_margin")[0]),
+                         gm_group.pass_column: _group_holds(req, "gain_margin", gm),
+                         tq_group.worst_column: float(group_worst(req, tq, "torque")[0]),
+                         tq_group.pass_column: _group_holds(req, "torque", tq)})
     return pd.DataFrame(rows)
 
 
 def _plant_phase(design):
-    """Phase of the z-axis plant near the arrays' first coupled mode, both readings."""
-    f = np.linspace(0.8, 1.6, 1601)
+    """Phase of the z-axis plant near the arrays' first coupled mode, both readings (a window
+    from 0.78 to 1.57 times the arrays' fundamental: 0.8-1.6 Hz for the paper's 1.02 Hz)."""
+    f0 = _fundamental_hz(design)
+    f = np.linspace(0.78 * f0, 1.57 * f0, 1601)
     w = 2 * np.pi * f
     out = {"freq_hz": f}
     for lm in LOOP_MODELS:
@@ -273,7 +290,7 @@ def _plot_map(fmap, thresholds_curve, path):
     fig, axes = new_figure(1, 2, figsize=(12, 4.8), sharey=True)
     for ax, lm in zip(axes, LOOP_MODELS):
         sub = fmap[fmap.loop_model == lm]
-        ok = sub.gain_margin_ok & sub.torque_ok
+        ok = sub[group("gain_margin").pass_column] & sub[group("torque").pass_column]
         ax.scatter(sub.array_fundamental_hz[ok], 100 * sub.array_damping_ratio[ok], marker="s", color="g", s=30,
                    label="all requirements met")
         bad_stab = ~sub.closed_loop_stable
@@ -403,12 +420,14 @@ def _summary(study, table1, comparison, thresholds, pp, sens, xy):
         f"- **Phase margins** differ from the paper's by {dpm.min():+.1f} to {dpm.max():+.1f} deg and "
         f"**bandwidths** by {dbw.min():+.1f} to {dbw.max():+.1f} %,",
         "  over every axis and both plants. The phase margins are set near the rigid-body crossover",
-        "  (0.36-0.42 Hz), and the cascade's bandwidths sit closer to the paper's than the coupled",
+        f"  ({table1.gain_crossover_hz.min():.2f}-{table1.gain_crossover_hz.max():.2f} Hz), and the cascade's "
+        "bandwidths sit closer to the paper's than the coupled",
         "  plant's; the remaining offset, of the same sign on every axis, points to a difference in the",
         "  loop itself (for example a derivative filter, or a bandwidth definition the paper does not",
         "  state) rather than in the platform.",
-        "- **x and y gain margins** are far below the paper's. They are set by the rocking modes near",
-        "  7.3 Hz, whose torque transmissibility about the bus origin grows with the lever arm r_db",
+        "- **x and y gain margins** differ from the paper's most. They are set by the rocking modes near",
+        f"  {t.loc[('coupled', 'x')].phase_crossover_hz:.2f} / {t.loc[('coupled', 'y')].phase_crossover_hz:.2f} Hz "
+        "(the x and y phase crossovers), whose torque transmissibility about the bus origin grows with the lever arm r_db",
         "  and with the payload's mass-centre height, both unstated. `table1_xy_sensitivity.csv`:",
         "",
         "| r_db,z (m) | payload c_p,z (m) | GM x (dB) | GM y (dB) | GM z (dB) |",
@@ -437,7 +456,7 @@ def _summary(study, table1, comparison, thresholds, pp, sens, xy):
                      f"{_fmt(r.get('frd_phase_margin_deg', math.nan), '.2f')} |")
     lines += [
         "",
-        _python_control_comment(comparison),
+        _python_control_comment(comparison, AttitudeLoop(design).to_control("x").nstates),
         "",
         "## Fig. 6 and the damping thresholds",
         "",
@@ -483,7 +502,8 @@ def _summary(study, table1, comparison, thresholds, pp, sens, xy):
     ]
     for lm in LOOP_MODELS:
         ph = pp[f"plant_phase_deg_{lm}"]
-        lines.append(f"- {lm}: plant phase between {ph.min():.1f} and {ph.max():.1f} deg over 0.8-1.6 Hz")
+        lines.append(f"- {lm}: plant phase between {ph.min():.1f} and {ph.max():.1f} deg over "
+                     f"{pp.freq_hz.min():.3g}-{pp.freq_hz.max():.3g} Hz")
     lines += [
         "",
         f"So the paper's threshold near {100 * paper_value('fig6_unstable_below_damping_ratio'):g} % is a property "
@@ -510,7 +530,7 @@ def _summary(study, table1, comparison, thresholds, pp, sens, xy):
     return "\n".join(lines)
 
 
-def _python_control_comment(comparison):
+def _python_control_comment(comparison, n_states):
     def differs(label):
         col = f"{label}_gain_margin_db"
         if col not in comparison:
@@ -523,7 +543,7 @@ def _python_control_comment(comparison):
     return (f"python-control's `stability_margins` fed with the loop as a state-space system (it converts "
             f"to a transfer function) differs from vipopt on {differs('tf')} of {n} loops (by more than 0.05 dB "
             f"or 0.05 deg); fed with vipopt's exact frequency response on a 1000-point grid (FRD), it differs "
-            f"on {differs('frd')} of {n}. The transfer-function conversion of a 39-state loop loses the "
+            f"on {differs('frd')} of {n}. The transfer-function conversion of a {n_states}-state loop loses the "
             "lightly damped modes in its polynomial coefficients (docs/model.md, \"python-control\"), so only the "
             "FRD route is trusted, and only as a cross-check: it depends on its grid, vipopt's crossings do "
             "not (tested). python-control picks the gain margin closest to 0 dB in either direction; vipopt "

@@ -14,6 +14,8 @@ requirement and the worst case found.
 
 from __future__ import annotations
 
+import dataclasses
+
 from functools import partial
 
 import numpy as np
@@ -22,10 +24,10 @@ import pandas as pd
 from ..batch import BatchInputs, evaluate_batch
 from ..errors import DesignError
 from ..parameters import map_chunks
-from ..plots import new_figure
-from ..requirements import requirement_set
+from ..plots import axis_label, new_figure
+from ..requirements import GROUPS, requirement_set
 from .options import OptionSpec
-from .report import write_csv
+from .report import requirements_from_json, write_csv
 
 __all__ = ["sample_inputs", "run_montecarlo", "plot_montecarlo"]
 
@@ -126,9 +128,8 @@ def run(study, out, quiet):
     prob = pd.DataFrame(rows)
     write_csv(prob, out / "probabilities.csv")
     req = design.requirements
-    limits = {"max_transmissibility": req.max_transmissibility, "max_torque_deviation": req.max_torque_deviation,
-              "min_gain_margin_db": req.min_gain_margin_db}
-    plot_montecarlo(table, {"study": study.name, "limits": limits}, out)
+    meta = {"study": study.name, "requirements": dataclasses.asdict(req)}
+    plot_montecarlo(table, meta, out)
     lines = [f"# Monte Carlo: {study.name}", "",
              f"{len(table)} samples around `{study.design_path.name}` (seed {o['seed']}, backend {o['backend']}):",
              f"array frequency sigma {o['array_frequency_rel_sigma']:g} and damping sigma {o['array_damping_rel_sigma']:g} "
@@ -141,22 +142,22 @@ def run(study, out, quiet):
                      f"{r.worst_value:.4g} | {r.worst_sample} |")
     lines += ["", f"All requirements together: met in {100 * table['feasible'].mean():.2f} % of the samples."]
     (out / "summary.md").write_text("\n".join(lines) + "\n")
-    return {"samples": len(table), "probability_all_met": float(table["feasible"].mean()), "study": study.name,
-            "limits": limits}
+    return {"samples": len(table), "probability_all_met": float(table["feasible"].mean()), **meta}
 
 
 def plot_montecarlo(table, meta, out):
-    """Histograms of the three critical quantities, from the samples table."""
-    lim = meta["limits"]
+    """Histograms of the weakest requirement of each group (the member met by the fewest
+    samples), with its limit, from the samples table."""
     fig, axes = new_figure(1, 3, figsize=(14, 4))
-    for ax, (col, limit, label) in zip(axes, (("isolation_rz", lim["max_transmissibility"], "peak |G_rz| in the isolation band"),
-                                              ("torque_deviation_rz", lim["max_torque_deviation"], "theta_z torque deviation in the torque band"),
-                                              ("gain_margin_y_db", lim["min_gain_margin_db"], "gain margin, y axis (dB)"))):
-        vals = table[col].to_numpy(float)
+    reqs = requirement_set(requirements_from_json(meta["requirements"]))
+    for ax, g in zip(axes, [g for g in GROUPS if g.name != "stability"]):
+        members = [r for r in reqs if r.group == g.name and r.column in table]
+        r = min(members, key=lambda r: (table[r.pass_column].mean(), np.nanmedian(table[r.slack_column])))
+        vals = table[r.column].to_numpy(float)
         vals = vals[np.isfinite(vals)]
         ax.hist(vals, bins=40, color="C0", alpha=0.8)
-        ax.axvline(limit, color="k", ls="--", label="limit")
-        ax.set_xlabel(label)
+        ax.axvline(r.upper if np.isfinite(r.upper) else r.lower, color="k", ls="--", label="limit")
+        ax.set_xlabel(axis_label(r.column) + f" (met in {100 * table[r.pass_column].mean():.1f} %)")
         ax.set_ylabel("samples")
         ax.legend()
     fig.suptitle(f"{meta['study']}: {len(table)} samples, all requirements met in {100 * table['feasible'].mean():.1f} %")

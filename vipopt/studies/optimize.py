@@ -70,7 +70,7 @@ def run(study, out, quiet):
     rng = np.random.default_rng(o["seed"])
     starts = [problem.scaled_start()] + [lo + rng.uniform(0.1, 0.9, len(lo)) * (hi - lo) for _ in range(o["starts"] - 1)]
     results = [problem.solve(z0, start=i) for i, z0 in enumerate(progress(starts, quiet, "starts"))]
-    sign = -1.0 if o["objective"] == "max_min_gain_margin" else 1.0
+    sign = -1.0 if OBJECTIVES[o["objective"]].sense == "max" else 1.0
     feasible = [r for r in results if r.feasible]
     best = min(feasible, key=lambda r: sign * r.objective) if feasible else None
 
@@ -136,7 +136,7 @@ def _design_toml(design):
 def _summary(study, problem, results, best, comparison):
     o = study.options
     lines = [f"# Co-design: {study.name}", "",
-             f"Objective: `{o['objective']}` ({OBJECTIVES[o['objective']]}). Variables:", ""]
+             f"Objective: `{o['objective']}` ({OBJECTIVES[o['objective']].description}). Variables:", ""]
     for v in problem.variables:
         lines.append(f"- `{v.name}` in [{v.lower:g}, {v.upper:g}], {v.scale} scale" + (", per strut" if v.per_strut else ""))
     lines += ["", f"IPOPT through CasADi `nlpsol`, built once ({problem.build_time_s:.2f} s) and reused for "

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
 
@@ -105,7 +106,8 @@ def read_options(specs, data, source, section):
         if key not in allowed:
             raise DesignError(f"unknown key; allowed keys are {', '.join(allowed) or '(none)'}",
                               source, f"[{section}] {key}")
-    return {s.name: (_read_option(s, data[s.name], source, section) if s.name in data else s.default)
+    # defaults are copied: a list default must not be shared between studies
+    return {s.name: (_read_option(s, data[s.name], source, section) if s.name in data else copy.deepcopy(s.default))
             for s in specs}
 
 

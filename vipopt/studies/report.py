@@ -6,6 +6,7 @@ A run writes into a temporary sibling directory; only when every file is written
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -17,9 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..design import Requirements
 from ..errors import DesignError
 
-__all__ = ["results_directory", "write_csv", "write_json", "jsonable", "progress", "git_commit", "package_version", "read_run_info"]
+__all__ = ["results_directory", "write_csv", "write_json", "jsonable", "progress", "git_commit", "package_version", "requirements_from_json", "read_run_info"]
 
 
 @contextmanager
@@ -98,6 +100,13 @@ def package_version():
         return version("vipopt")
     except PackageNotFoundError:
         return "unknown"
+
+
+def requirements_from_json(data):
+    """The :class:`~vipopt.design.Requirements` recorded in run.json (``dataclasses.asdict``);
+    fields left out take their defaults."""
+    fields = {f.name for f in dataclasses.fields(Requirements)}
+    return Requirements(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in data.items() if k in fields})
 
 
 def read_run_info(folder):

@@ -20,14 +20,13 @@ import math
 import numpy as np
 import pandas as pd
 
-from ..design import Requirements
 from ..errors import DesignError
 from ..parameters import evaluate_points
 from ..plots import axis_label, new_figure
 from ..requirements import GROUPS, requirement_set
 from .axes import BACKEND_OPTIONS, check_backend, read_axis
 from .options import OptionSpec
-from .report import write_csv
+from .report import requirements_from_json, write_csv
 
 __all__ = ["run_sweep", "plot_sweep", "base_values"]
 
@@ -80,14 +79,7 @@ _GROUP_COLORS = {"isolation": "C0", "torque": "C1", "gain_margin": "C2", "stabil
 
 
 def _group_requirements(meta_requirements, group_name):
-    return [r for r in requirement_set(_requirements_from_meta(meta_requirements)) if r.group == group_name]
-
-
-def _requirements_from_meta(meta_requirements):
-    """A Requirements object with the limits recorded in run.json (the bands do not matter here)."""
-    fields = {f.name for f in dataclasses.fields(Requirements)}
-    return Requirements(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in meta_requirements.items()
-                           if k in fields})
+    return [r for r in requirement_set(requirements_from_json(meta_requirements)) if r.group == group_name]
 
 
 def plot_sweep(table, meta, out):

@@ -14,7 +14,7 @@ import math
 import numpy as np
 
 from ..errors import DesignError
-from ..optimize import VARIABLES, DesignVariable
+from ..optimize import OBJECTIVES, VARIABLES, DesignVariable
 from ..parameters import validate_value
 
 __all__ = ["variables_from_table", "check_codesign_design", "parse_codesign_options"]
@@ -83,8 +83,8 @@ def parse_codesign_options(options, design, source, section):
     variables = variables_from_table(options["variables"], source, section)
     check_codesign_design(design, variables, source, section)
     names = [v.name for v in variables]
-    need = {"min_array_fundamental": "array_fundamental_hz", "min_array_damping": "array_damping_ratio",
-            "min_strut_stiffness": "strut_stiffness_n_per_m"}.get(options["objective"])
+    objective = OBJECTIVES[options["objective"]]
+    need = objective.quantity if objective.quantity in VARIABLES else None
     if need and need not in names:
         raise DesignError(f"objective {options['objective']!r} needs the variable {need}, found {', '.join(names)}",
                           source, f"[{section}] objective")
