@@ -89,7 +89,7 @@ def ode_comparison(design, duration_s):
 
 
 def main(argv=None):
-    from vipopt.design import load_design
+    from vipopt.design_io import load_design
     from vipopt.simulate import simulate
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])

@@ -7,7 +7,8 @@ import pytest
 from numpy.testing import assert_allclose
 
 from vipopt import cmg
-from vipopt.design import CmgCluster, design_from_dict, design_to_toml, paper_design
+from vipopt.design import CmgCluster, paper_design
+from vipopt.design_io import design_from_dict, design_to_toml
 from vipopt.errors import DesignError
 
 

@@ -259,7 +259,8 @@ def test_a_run_that_starts_on_target_settles_and_a_static_only_imbalance_runs(tm
     import dataclasses
 
     from vipopt.cli import main
-    from vipopt.design import design_to_toml, paper_design
+    from vipopt.design import paper_design
+    from vipopt.design_io import design_to_toml
     from vipopt.simulate import simulate
 
     d = paper_design()

@@ -187,7 +187,7 @@ def test_pareto_front_is_monotone_non_dominated_and_exactly_feasible(tmp_path):
         for j in range(len(F)):
             assert not (i != j and np.all(F[j] <= F[i]) and np.any(F[j] < F[i]))
     # every level's design file re-evaluates to the tabulated point
-    from vipopt.design import load_design
+    from vipopt.design_io import load_design
 
     for i, (_, row) in enumerate(pd.read_csv(out / "pareto.csv").iterrows()):
         ev = evaluate(load_design(out / "designs" / f"level_{i:02d}.toml"))
@@ -247,7 +247,7 @@ def test_sweep_of_a_design_with_mode_dependent_damping_equals_the_single_path(tm
     text = (ROOT / "studies" / "chosen_design.toml").read_text().replace(
         "damping_ratio = [0.02, 0.02, 0.02]", "damping_ratio = [0.02, 0.0, 0.0]")
     (tmp_path / "design.toml").write_text(text)
-    from vipopt.design import load_design
+    from vipopt.design_io import load_design
     from vipopt.parameters import evaluate_points
 
     d = load_design(tmp_path / "design.toml")

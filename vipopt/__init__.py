@@ -17,7 +17,8 @@ __version__ = "0.1.0"
 
 from .analysis import corner_frequencies, isolation_peaks, modal_frequencies, torque_deviations
 from .design import (AXES, DIRECTIONS, Bus, Controller, Design, Payload, Requirements, SolarArray,
-                     Struts, design_to_toml, load_design, paper_design)
+                     Struts, paper_design)
+from .design_io import design_to_toml, load_design
 from .errors import DesignError, SolverFailed, VipoptError
 from .requirements import Evaluation, RequirementResult, evaluate
 from .statespace import frequency_response

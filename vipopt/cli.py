@@ -71,7 +71,8 @@ def _table(ev):
 
 
 def _cmd_evaluate(args):
-    from .design import DIRECTIONS, load_design
+    from .design import DIRECTIONS
+    from .design_io import load_design
     from .requirements import evaluate
     from .report import _jsonable
 
@@ -100,7 +101,7 @@ def _setup_evaluate(p):
 
 
 def _cmd_check(args):
-    from .design import load_design
+    from .design_io import load_design
     from .requirements import evaluate
 
     ev = evaluate(load_design(args.design))
@@ -117,7 +118,7 @@ def _setup_certify(p):
 
 def _cmd_certify(args):
     from .certify import certify_design
-    from .design import load_design
+    from .design_io import load_design
     from .report import _jsonable
 
     design = load_design(args.design)

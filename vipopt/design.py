@@ -1,28 +1,30 @@
-"""Design inputs: frozen dataclasses, paper defaults and TOML input/output.
+"""Design inputs: frozen dataclasses and the paper defaults.
 
-Every physical input of the model lives in a design file. Keys are SI with a unit suffix
-(``mass_kg``, ``stiffness_n_per_m``). Sections ``[struts]``, ``[payload]``, ``[bus]``,
-``[[arrays]]`` (or ``arrays = []`` for none), ``[controller]`` and ``[requirements]`` must all be
-present; ``[cmg]`` (the CMG cluster of the time-domain simulation) is optional and takes
-:class:`CmgCluster`'s defaults when left out. A key left out takes the default below, which
-reproduces the seed paper (Section 3.2) where the paper gives a value and is argued in
-``README.md`` ("Model assumptions") or in :class:`CmgCluster` where it does not.
+Every physical input of the model is a field of :class:`Design`, in SI units with a unit suffix
+(``mass_kg``, ``stiffness_n_per_m``). A field left out takes the default below, which reproduces
+the seed paper (Section 3.2) where the paper gives a value and is argued in ``README.md``
+("Model assumptions") or in :class:`CmgCluster` where it does not. Design files are read and
+written by :mod:`vipopt.design_io`.
 
-Unknown keys are refused with the list of allowed keys, and a key that differs from an allowed
-one only in its unit suffix (``mass_g`` for ``mass_kg``) is named as a wrong unit suffix.
+A design is checked when it is constructed, whether from a file or in code (``Payload(...)``,
+``dataclasses.replace``, :meth:`Design.with_struts`): each section checks its own values, and
+:class:`Design` checks that the mass matrix is positive definite and that the struts fix the
+payload to the bus. A problem raises :class:`~vipopt.errors.DesignError` with the key
+(``[payload] mass_kg``) and one line ``expected X, found Y``; array fields are stored as float
+ndarrays.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
+from . import schema
 from .errors import DesignError
+from .structure import check_mass_matrix, check_struts_constrain
 
 __all__ = [
     "Struts",
@@ -35,10 +37,12 @@ __all__ = [
     "Design",
     "DIRECTIONS",
     "AXES",
+    "MODE_KINDS",
+    "LOOP_MODELS",
+    "STEERING_LAWS",
+    "CMG_COUNT",
+    "paper_arrays",
     "paper_design",
-    "load_design",
-    "design_from_dict",
-    "design_to_toml",
 ]
 
 DIRECTIONS = ("x", "y", "z", "rx", "ry", "rz")
@@ -59,11 +63,43 @@ PAPER_LOWER_JOINTS_M = np.array(
 )
 # Cubic hexapod with equal joint radii R: joint planes R/sqrt(2) apart (model-notes.md).
 CUBIC_JOINT_PLANE_SEPARATION_M = 0.5 / math.sqrt(2.0)
+PAPER_STRUT_STIFFNESS_N_PER_M = 150_000.0
+PAPER_STRUT_DAMPING_N_S_PER_M = 800.0
+PAPER_ARRAY_DAMPING_RATIO = 0.007
 
 
 def _rot_z_passive(angle_deg):
     c, s = math.cos(math.radians(angle_deg)), math.sin(math.radians(angle_deg))
     return np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _set(obj, name, value):
+    object.__setattr__(obj, name, value)
+    return value
+
+
+def _key(section, name):
+    return f"[{section}] {name}"
+
+
+def _number(obj, section, name, check="", maximum=math.inf):
+    return _set(obj, name, schema.number(getattr(obj, name), _key(section, name), check, maximum))
+
+
+def _vector3(obj, section, name):
+    return _set(obj, name, schema.vector3(getattr(obj, name), _key(section, name)))
+
+
+def _matrix3(obj, section, name, check):
+    return _set(obj, name, schema.matrix3(getattr(obj, name), _key(section, name), check))
+
+
+def _values(obj, section, name, count, item, check="", maximum=math.inf):
+    return _set(obj, name, schema.values(getattr(obj, name), _key(section, name), count, item, check, maximum))
+
+
+def _list(obj, section, name, check, maximum=math.inf):
+    return _set(obj, name, schema.number_list(getattr(obj, name), _key(section, name), check, maximum))
 
 
 _R_BUS_M = 0.75  # bus radius r of Section 3.2
@@ -94,11 +130,21 @@ class Struts:
         Height of o_u above o_d (m). Not printed in the paper; the cubic value R/sqrt(2).
     """
 
-    stiffness_n_per_m: np.ndarray = field(default_factory=lambda: np.full(6, 150_000.0))
-    damping_n_s_per_m: np.ndarray = field(default_factory=lambda: np.full(6, 800.0))
+    stiffness_n_per_m: np.ndarray = field(default_factory=lambda: np.full(6, PAPER_STRUT_STIFFNESS_N_PER_M))
+    damping_n_s_per_m: np.ndarray = field(default_factory=lambda: np.full(6, PAPER_STRUT_DAMPING_N_S_PER_M))
     upper_joints_m: np.ndarray = field(default_factory=lambda: PAPER_UPPER_JOINTS_M.copy())
     lower_joints_m: np.ndarray = field(default_factory=lambda: PAPER_LOWER_JOINTS_M.copy())
     joint_plane_separation_m: float = CUBIC_JOINT_PLANE_SEPARATION_M
+
+    def __post_init__(self):
+        n = len(_set(self, "upper_joints_m", schema.rows(self.upper_joints_m, "[struts] upper_joints_m")))
+        lower = _set(self, "lower_joints_m", schema.rows(self.lower_joints_m, "[struts] lower_joints_m"))
+        if len(lower) != n:
+            schema.fail("[struts] lower_joints_m", f"{n} joints, as many as upper_joints_m", f"{len(lower)} joints",
+                        described=True)
+        _values(self, "struts", "stiffness_n_per_m", n, "strut", "positive")
+        _values(self, "struts", "damping_n_s_per_m", n, "strut", "nonnegative")
+        _number(self, "struts", "joint_plane_separation_m", "positive")
 
     @property
     def count(self):
@@ -123,6 +169,11 @@ class Payload:
     mass_kg: float = 82.8
     inertia_kg_m2: np.ndarray = field(default_factory=lambda: np.diag([9.47, 9.47, 18.72]))
     mass_centre_offset_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    def __post_init__(self):
+        _number(self, "payload", "mass_kg", "positive")
+        _matrix3(self, "payload", "inertia_kg_m2", "spd")
+        _vector3(self, "payload", "mass_centre_offset_m")
 
 
 @dataclass(frozen=True)
@@ -149,6 +200,12 @@ class Bus:
     )
     mass_centre_offset_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
     base_platform_offset_m: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 0.75]))
+
+    def __post_init__(self):
+        _number(self, "bus", "mass_kg", "positive")
+        _matrix3(self, "bus", "inertia_kg_m2", "spd")
+        _vector3(self, "bus", "mass_centre_offset_m")
+        _vector3(self, "bus", "base_platform_offset_m")
 
 
 @dataclass(frozen=True)
@@ -187,10 +244,45 @@ class SolarArray:
     position_m: np.ndarray = field(default_factory=lambda: PAPER_ARRAY_POSITIONS_M[0].copy())
     rotation: np.ndarray = field(default_factory=lambda: np.eye(3))
     frequencies_hz: np.ndarray = field(default_factory=lambda: np.array([1.02, 4.86, 6.35]))
-    damping_ratio: np.ndarray = field(default_factory=lambda: np.full(3, 0.007))
+    damping_ratio: np.ndarray = field(default_factory=lambda: np.full(3, PAPER_ARRAY_DAMPING_RATIO))
     mode_kinds: tuple | None = ("bending", "torsion", "bending")
     modal_momentum_sqrt_kg: np.ndarray | None = None
     modal_angular_momentum_sqrt_kg_m: np.ndarray | None = None
+
+    def __post_init__(self):
+        s = "arrays"
+        _number(self, s, "mass_kg", "positive")
+        _number(self, s, "span_m", "positive")
+        _number(self, s, "width_m", "positive")
+        _vector3(self, s, "position_m")
+        _matrix3(self, s, "rotation", "rotation")
+        m = len(_list(self, s, "frequencies_hz", "positive", maximum=1e3))
+        _values(self, s, "damping_ratio", m, "mode", "nonnegative", maximum=1.0)
+        matrices = ("modal_momentum_sqrt_kg", "modal_angular_momentum_sqrt_kg_m")
+        explicit = [name for name in matrices if getattr(self, name) is not None]
+        if len(explicit) == 1:
+            missing = (set(matrices) - set(explicit)).pop()
+            schema.fail(_key(s, missing), "both modal_momentum_sqrt_kg and modal_angular_momentum_sqrt_kg_m",
+                        "only one of them", described=True)
+        kinds = self.mode_kinds
+        if explicit:
+            if kinds is not None:
+                schema.fail(_key(s, "mode_kinds"), "either mode_kinds or explicit modal matrices, not both", kinds)
+            for name in matrices:
+                _set(self, name, schema.array(getattr(self, name), _key(s, name), (3, m),
+                                              f"a 3 x {m} matrix (one column per mode)"))
+            return
+        key, allowed = _key(s, "mode_kinds"), ", ".join(MODE_KINDS)
+        if kinds is None:
+            schema.fail(key, f"one kind per mode ({m}) from {allowed}", "nothing", described=True)
+        if not isinstance(kinds, (list, tuple)) or not all(isinstance(k, str) for k in kinds):
+            schema.fail(key, f"a list of mode kinds from {allowed}", kinds)
+        bad = [k for k in kinds if k not in MODE_KINDS]
+        if bad:
+            schema.fail(key, f"mode kinds from {allowed}", bad[0])
+        if len(kinds) != m:
+            schema.fail(key, f"one kind per mode ({m})", f"{len(kinds)} kinds", described=True)
+        _set(self, "mode_kinds", tuple(kinds))
 
     @property
     def mode_count(self):
@@ -216,6 +308,11 @@ class Controller:
     integral_gain_n_m_per_rad_s: np.ndarray = field(default_factory=lambda: np.full(3, 0.1))
     derivative_gain_n_m_s_per_rad: np.ndarray = field(default_factory=lambda: np.full(3, 3200.0))
     loop_model: str = "coupled"
+
+    def __post_init__(self):
+        for name in ("proportional_gain_n_m_per_rad", "integral_gain_n_m_per_rad_s", "derivative_gain_n_m_s_per_rad"):
+            _values(self, "controller", name, len(AXES), "axis", "nonnegative")
+        schema.string(self.loop_model, "[controller] loop_model", LOOP_MODELS)
 
 
 @dataclass(frozen=True)
@@ -244,6 +341,20 @@ class Requirements:
     torque_band_max_hz: float = 2.0
     max_torque_deviation: float = 0.1
     min_gain_margin_db: float = 6.0
+
+    def __post_init__(self):
+        s = "requirements"
+        _number(self, s, "isolation_band_min_hz", "positive", maximum=1e5)
+        _number(self, s, "max_transmissibility", "positive")
+        key = _key(s, "isolation_directions")
+        directions = self.isolation_directions
+        if (not isinstance(directions, (list, tuple)) or not directions
+                or any(not isinstance(d, str) or d not in DIRECTIONS for d in directions)):
+            schema.fail(key, f"a non-empty list of directions from {', '.join(DIRECTIONS)}", directions)
+        _set(self, "isolation_directions", tuple(directions))
+        _number(self, s, "torque_band_max_hz", "positive", maximum=1e3)
+        _number(self, s, "max_torque_deviation", "positive")
+        _number(self, s, "min_gain_margin_db")
 
 
 # CMG cluster defaults (see CmgCluster). The paper gives only the CMG mass (19 kg) and the rotor
@@ -341,6 +452,34 @@ class CmgCluster:
     harmonic_numbers: np.ndarray = field(default_factory=lambda: np.array([1.0]))
     harmonic_amplitude_ratios: np.ndarray = field(default_factory=lambda: np.array([1.0]))
 
+    def __post_init__(self):
+        s, n = "cmg", CMG_COUNT
+        _number(self, s, "skew_angle_deg", "positive", maximum=90.0)
+        _number(self, s, "rotor_speed_rpm", "positive", maximum=1e5)
+        for name in ("rotor_mass_kg", "rotor_spin_inertia_kg_m2", "rotor_transverse_inertia_kg_m2"):
+            _values(self, s, name, n, "CMG", "positive")
+        for name in ("rotor_mass_centre_offset_m", "principal_axis_misalignment_rad"):
+            _set(self, name, schema.array(getattr(self, name), _key(s, name), (n, 3),
+                                          f"a list of {n} [x, y, z] rows (one per CMG)"))
+        _values(self, s, "rotor_phase_deg", n, "CMG")
+        _set(self, "positions_m", schema.array(self.positions_m, _key(s, "positions_m"), (n, 3),
+                                               f"a list of {n} [x, y, z] rows (one per CMG)"))
+        _values(self, s, "initial_gimbal_angles_deg", n, "CMG")
+        _number(self, s, "max_gimbal_rate_rad_s", "positive")
+        schema.string(self.steering_law, _key(s, "steering_law"), STEERING_LAWS)
+        _number(self, s, "singularity_robust_gain", "nonnegative")
+        _number(self, s, "singularity_robust_decay", "nonnegative")
+        harmonics = _list(self, s, "harmonic_numbers", "positive", maximum=1e3)
+        ratios = _list(self, s, "harmonic_amplitude_ratios", "nonnegative")
+        if len(np.unique(harmonics)) != len(harmonics):
+            schema.fail(_key(s, "harmonic_numbers"), "each harmonic once", harmonics)
+        if len(ratios) != len(harmonics):
+            schema.fail(_key(s, "harmonic_amplitude_ratios"), f"one ratio per harmonic ({len(harmonics)})",
+                        f"{len(ratios)} ratios", described=True)
+        if np.any(self.rotor_spin_inertia_kg_m2 > 2 * self.rotor_transverse_inertia_kg_m2):
+            schema.fail(_key(s, "rotor_spin_inertia_kg_m2"),
+                        "I_s <= 2 I_t (triangle inequality of a rigid rotor's inertia)", self.rotor_spin_inertia_kg_m2)
+
     @property
     def rotor_speed_rad_s(self):
         """Omega (rad/s)."""
@@ -368,7 +507,30 @@ class CmgCluster:
         return float(np.max(self.harmonic_numbers)) * self.rotor_speed_rad_s / (2.0 * math.pi)
 
 
-def _paper_arrays():
+# Inputs of the cross-section checks that passed. The checks do not read stiffness, damping, modal
+# frequencies and damping ratios, controller, requirements or CMGs, so with_struts and with_arrays
+# (called for every point of a sweep) do not repeat them.
+_CROSS_CHECKED = set()
+_NOT_CROSS_CHECKED = {"stiffness_n_per_m", "damping_n_s_per_m", "frequencies_hz", "damping_ratio"}
+
+
+def _cross_check_key(design):
+    parts = []
+    for obj in (design.struts, design.payload, design.bus, *design.arrays):
+        parts.append(type(obj).__name__)
+        for f in dataclasses.fields(obj):
+            value = getattr(obj, f.name)
+            if f.name in _NOT_CROSS_CHECKED:
+                parts.append(np.shape(value))
+            elif isinstance(value, np.ndarray):
+                parts.append(value.tobytes())
+            else:
+                parts.append(value)
+    return tuple(parts)
+
+
+def paper_arrays():
+    """The seed paper's three arrays (Section 3.2), 120 deg apart around the bus."""
     return tuple(
         SolarArray(position_m=PAPER_ARRAY_POSITIONS_M[j].copy(), rotation=PAPER_ARRAY_ROTATIONS[j].copy())
         for j in range(3)
@@ -382,10 +544,21 @@ class Design:
     struts: Struts = field(default_factory=Struts)
     payload: Payload = field(default_factory=Payload)
     bus: Bus = field(default_factory=Bus)
-    arrays: tuple = field(default_factory=_paper_arrays)
+    arrays: tuple = field(default_factory=paper_arrays)
     controller: Controller = field(default_factory=Controller)
     requirements: Requirements = field(default_factory=Requirements)
     cmg: CmgCluster = field(default_factory=CmgCluster)
+
+    def __post_init__(self):
+        if not isinstance(self.arrays, tuple):
+            _set(self, "arrays", tuple(self.arrays))
+        key = _cross_check_key(self)
+        if key not in _CROSS_CHECKED:
+            check_mass_matrix(self)
+            check_struts_constrain(self)
+            if len(_CROSS_CHECKED) >= 256:
+                _CROSS_CHECKED.clear()
+            _CROSS_CHECKED.add(key)
 
     def replace(self, **changes):
         """Return a copy with whole sections replaced."""
@@ -417,7 +590,10 @@ class Design:
             if fundamental_hz is not None and len(f):
                 f = f * (float(fundamental_hz) / f.min())
             z = a.damping_ratio if damping_ratio is None else np.full(len(f), float(damping_ratio))
-            arrays.append(dataclasses.replace(a, frequencies_hz=np.array(f, float), damping_ratio=z))
+            try:
+                arrays.append(dataclasses.replace(a, frequencies_hz=np.array(f, float), damping_ratio=z))
+            except DesignError as exc:
+                raise schema.located(exc, None, "arrays", f"arrays[{len(arrays)}]") from None
         return dataclasses.replace(self, arrays=tuple(arrays))
 
     def without_array_flexibility(self):
@@ -430,440 +606,3 @@ def paper_design():
     return Design()
 
 
-# ----------------------------------------------------------------------------------------------
-# TOML schema
-# ----------------------------------------------------------------------------------------------
-
-@dataclass(frozen=True)
-class _Field:
-    name: str
-    kind: str  # number, vector3, matrix3, joints, per_strut, per_axis, per_mode, kinds, matrix3m, string, directions
-    check: str = ""  # positive, nonnegative, spd, unit_interval, rotation
-    optional: bool = False
-    maximum: float = math.inf
-    choices: tuple = ()
-
-
-_UNIT_SUFFIXES = (
-    "n_per_m", "n_s_per_m", "kg_m2", "kg", "m", "hz", "db", "deg", "sqrt_kg", "sqrt_kg_m",
-    "n_m_per_rad", "n_m_per_rad_s", "n_m_s_per_rad", "rad_s", "s", "g", "mm", "cm", "kn_per_m",
-    "lb", "in", "ft", "khz", "rad", "n_m", "n", "kg_mm2", "g_cm2", "rpm",
-)
-
-_SCHEMA = {
-    "struts": (
-        _Field("stiffness_n_per_m", "per_strut", "positive"),
-        _Field("damping_n_s_per_m", "per_strut", "nonnegative"),
-        _Field("upper_joints_m", "joints"),
-        _Field("lower_joints_m", "joints"),
-        _Field("joint_plane_separation_m", "number", "positive"),
-    ),
-    "payload": (
-        _Field("mass_kg", "number", "positive"),
-        _Field("inertia_kg_m2", "matrix3", "spd"),
-        _Field("mass_centre_offset_m", "vector3"),
-    ),
-    "bus": (
-        _Field("mass_kg", "number", "positive"),
-        _Field("inertia_kg_m2", "matrix3", "spd"),
-        _Field("mass_centre_offset_m", "vector3"),
-        _Field("base_platform_offset_m", "vector3"),
-    ),
-    "arrays": (
-        _Field("mass_kg", "number", "positive"),
-        _Field("span_m", "number", "positive"),
-        _Field("width_m", "number", "positive"),
-        _Field("position_m", "vector3"),
-        _Field("rotation", "matrix3", "rotation"),
-        _Field("frequencies_hz", "per_mode", "positive", maximum=1e3),
-        _Field("damping_ratio", "per_mode_or_scalar", "nonnegative", maximum=1.0),
-        _Field("mode_kinds", "kinds", optional=True),
-        _Field("modal_momentum_sqrt_kg", "matrix3m", optional=True),
-        _Field("modal_angular_momentum_sqrt_kg_m", "matrix3m", optional=True),
-    ),
-    "controller": (
-        _Field("proportional_gain_n_m_per_rad", "per_axis", "nonnegative"),
-        _Field("integral_gain_n_m_per_rad_s", "per_axis", "nonnegative"),
-        _Field("derivative_gain_n_m_s_per_rad", "per_axis", "nonnegative"),
-        _Field("loop_model", "string"),
-    ),
-    "requirements": (
-        _Field("isolation_band_min_hz", "number", "positive", maximum=1e5),
-        _Field("max_transmissibility", "number", "positive"),
-        _Field("isolation_directions", "directions"),
-        _Field("torque_band_max_hz", "number", "positive", maximum=1e3),
-        _Field("max_torque_deviation", "number", "positive"),
-        _Field("min_gain_margin_db", "number"),
-    ),
-    "cmg": (
-        _Field("skew_angle_deg", "number", "positive", maximum=90.0),
-        _Field("rotor_speed_rpm", "number", "positive", maximum=1e5),
-        _Field("rotor_mass_kg", "per_cmg", "positive"),
-        _Field("rotor_spin_inertia_kg_m2", "per_cmg", "positive"),
-        _Field("rotor_transverse_inertia_kg_m2", "per_cmg", "positive"),
-        _Field("rotor_mass_centre_offset_m", "rows_cmg"),
-        _Field("principal_axis_misalignment_rad", "rows_cmg"),
-        _Field("rotor_phase_deg", "per_cmg"),
-        _Field("positions_m", "rows_cmg"),
-        _Field("initial_gimbal_angles_deg", "per_cmg"),
-        _Field("max_gimbal_rate_rad_s", "number", "positive"),
-        _Field("steering_law", "string", choices=STEERING_LAWS),
-        _Field("singularity_robust_gain", "number", "nonnegative"),
-        _Field("singularity_robust_decay", "number", "nonnegative"),
-        _Field("harmonic_numbers", "list", "positive", maximum=1e3),
-        _Field("harmonic_amplitude_ratios", "list", "nonnegative"),
-    ),
-}
-SECTIONS = tuple(_SCHEMA)
-#: Sections that may be left out of a design file; they then take their defaults.
-OPTIONAL_SECTIONS = ("cmg",)
-
-
-def _stem(key):
-    for suffix in sorted(_UNIT_SUFFIXES, key=len, reverse=True):
-        if key.endswith("_" + suffix):
-            return key[: -len(suffix) - 1]
-    return key
-
-
-def _fmt(value):
-    text = repr(value)
-    return text if len(text) <= 60 else text[:57] + "..."
-
-
-class _Reader:
-    """Validates one section of a design mapping."""
-
-    def __init__(self, source, section, data, index=None):
-        self.source = source
-        self.section = section
-        self.label = section if index is None else f"{section}[{index}]"
-        self.data = data
-
-    def fail(self, key, expected, found):
-        raise DesignError(f"expected {expected}, found {_fmt(found)}", self.source, f"[{self.label}] {key}")
-
-    def check_keys(self):
-        allowed = [f.name for f in _SCHEMA[self.section]]
-        if not isinstance(self.data, dict):
-            raise DesignError(f"expected a table, found {_fmt(self.data)}", self.source, f"[{self.label}]")
-        for key in self.data:
-            if key in allowed:
-                continue
-            same_stem = [a for a in allowed if _stem(a) == _stem(key)]
-            if same_stem:
-                raise DesignError(
-                    f"wrong unit suffix: expected '{same_stem[0]}', found '{key}'",
-                    self.source, f"[{self.label}] {key}")
-            raise DesignError(
-                f"unknown key; allowed keys are {', '.join(allowed)}", self.source, f"[{self.label}] {key}")
-
-    def _number(self, key, value):
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            self.fail(key, "a number", value)
-        value = float(value)
-        if not math.isfinite(value):
-            self.fail(key, "a finite number", value)
-        return value
-
-    def _array(self, key, value, shape, what):
-        try:
-            arr = np.array(value, dtype=float)
-        except (TypeError, ValueError):
-            self.fail(key, what, value)
-        if arr.shape != shape:
-            self.fail(key, f"{what} of shape {shape}", f"shape {arr.shape}")
-        if not np.all(np.isfinite(arr)):
-            self.fail(key, f"{what} of finite numbers", value)
-        return arr
-
-    def _apply_check(self, key, value, check):
-        arr = np.asarray(value, float)
-        if check == "positive" and not np.all(arr > 0):
-            self.fail(key, "positive values", value if np.ndim(value) == 0 else value.tolist())
-        if check == "nonnegative" and not np.all(arr >= 0):
-            self.fail(key, "non-negative values", value if np.ndim(value) == 0 else value.tolist())
-        if check == "spd":
-            if not np.allclose(arr, arr.T, rtol=1e-12, atol=1e-12 * np.abs(arr).max()):
-                self.fail(key, "a symmetric matrix", arr.tolist())
-            eigs = np.linalg.eigvalsh(arr)
-            if eigs.min() <= 0:
-                self.fail(key, "a positive definite inertia matrix", f"eigenvalues {np.round(eigs, 6).tolist()}")
-        if check == "rotation":
-            if not np.allclose(arr @ arr.T, np.eye(3), atol=1e-9) or np.linalg.det(arr) < 0:
-                self.fail(key, "a proper rotation matrix (orthonormal, det +1)", arr.tolist())
-        return value
-
-    def get(self, f, default, count=None):
-        key = f.name
-        if key not in self.data:
-            return default
-        value = self.data[key]
-        kind = f.kind
-        if kind == "number":
-            out = self._number(key, value)
-        elif kind == "vector3":
-            out = self._array(key, value, (3,), "a list of 3 numbers")
-        elif kind == "matrix3":
-            out = self._array(key, value, (3, 3), "a 3x3 matrix")
-        elif kind == "joints":
-            arr = self._array(key, value, np.shape(value) if np.ndim(value) == 2 else (count, 3), "a list of [x, y, z] rows")
-            if arr.ndim != 2 or arr.shape[1] != 3 or len(arr) < 1:
-                self.fail(key, "a list of [x, y, z] rows", value)
-            out = arr
-        elif kind == "rows_cmg":
-            out = self._array(key, value, (CMG_COUNT, 3), f"a list of {CMG_COUNT} [x, y, z] rows (one per CMG)")
-        elif kind == "list":
-            if not isinstance(value, list) or not value:
-                self.fail(key, "a non-empty list of numbers", value)
-            out = self._array(key, value, (len(value),), "a non-empty list of numbers")
-        elif kind == "per_cmg":
-            if not isinstance(value, list):
-                out = np.full(CMG_COUNT, self._number(key, value))
-            else:
-                out = self._array(key, value, (CMG_COUNT,), f"a number or one value per CMG ({CMG_COUNT})")
-        elif kind in ("per_strut", "per_axis", "per_mode_or_scalar", "per_mode"):
-            n = count
-            if kind != "per_mode" and not isinstance(value, list):
-                out = np.full(n, self._number(key, value))
-            else:
-                if not isinstance(value, list):
-                    self.fail(key, "a list of numbers", value)
-                if n is None:
-                    n = len(value)
-                word = {"per_strut": "strut", "per_axis": "axis"}.get(kind, "mode")
-                out = self._array(key, value, (n,), f"a number or one value per {word} ({n})")
-        elif kind == "matrix3m":
-            out = self._array(key, value, (3, count), f"a 3 x {count} matrix (one column per mode)")
-        elif kind == "kinds":
-            if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
-                self.fail(key, f"a list of mode kinds from {MODE_KINDS}", value)
-            bad = [v for v in value if v not in MODE_KINDS]
-            if bad:
-                self.fail(key, f"mode kinds from {MODE_KINDS}", bad[0])
-            if count is not None and len(value) != count:
-                self.fail(key, f"one kind per mode ({count})", f"{len(value)} kinds")
-            out = tuple(value)
-        elif kind == "string":
-            choices = f.choices or LOOP_MODELS
-            if not isinstance(value, str) or value not in choices:
-                self.fail(key, f"one of {choices}", value)
-            out = value
-        elif kind == "directions":
-            if not isinstance(value, list) or not value or any(v not in DIRECTIONS for v in value):
-                self.fail(key, f"a non-empty list of directions from {DIRECTIONS}", value)
-            out = tuple(value)
-        else:  # pragma: no cover - schema error
-            raise AssertionError(kind)
-        out = self._apply_check(key, out, f.check) if f.check else out
-        if f.maximum < math.inf and np.any(np.asarray(out, float) > f.maximum):
-            self.fail(key, f"values at most {f.maximum:g}", out if np.ndim(out) == 0 else np.asarray(out).tolist())
-        return out
-
-
-def _fields(section):
-    return {f.name: f for f in _SCHEMA[section]}
-
-
-def design_from_dict(data, source="<design>"):
-    """Build a :class:`Design` from a parsed TOML mapping, validating every key.
-
-    Parameters
-    ----------
-    data : dict
-        The parsed file.
-    source : str
-        Name of the file, used in error messages.
-
-    Raises
-    ------
-    DesignError
-        On a missing section, an unknown key, a wrong unit suffix, a bad value or shape.
-    """
-    if not isinstance(data, dict):
-        raise DesignError("expected a table of sections", source)
-    for key in data:
-        if key not in _SCHEMA:
-            raise DesignError(f"unknown section; allowed sections are {', '.join(SECTIONS)}", source, f"[{key}]")
-    for section in SECTIONS:
-        if section not in data and section not in OPTIONAL_SECTIONS:
-            hint = " (write 'arrays = []' for a design without arrays)" if section == "arrays" else ""
-            raise DesignError(f"missing section; expected [{section}]{hint}", source, f"[{section}]")
-
-    base = Design()
-
-    r = _Reader(source, "struts", data["struts"])
-    r.check_keys()
-    fs = _fields("struts")
-    upper = r.get(fs["upper_joints_m"], base.struts.upper_joints_m)
-    lower = r.get(fs["lower_joints_m"], base.struts.lower_joints_m)
-    n = len(upper)
-    if lower.shape != upper.shape:
-        r.fail("lower_joints_m", f"{n} joints, as many as upper_joints_m", f"{len(lower)} joints")
-    struts = Struts(
-        stiffness_n_per_m=r.get(fs["stiffness_n_per_m"], np.full(n, 150_000.0), n),
-        damping_n_s_per_m=r.get(fs["damping_n_s_per_m"], np.full(n, 800.0), n),
-        upper_joints_m=upper,
-        lower_joints_m=lower,
-        joint_plane_separation_m=r.get(fs["joint_plane_separation_m"], base.struts.joint_plane_separation_m),
-    )
-
-    r = _Reader(source, "payload", data["payload"])
-    r.check_keys()
-    fs = _fields("payload")
-    payload = Payload(**{name: r.get(f, getattr(base.payload, name)) for name, f in fs.items()})
-
-    r = _Reader(source, "bus", data["bus"])
-    r.check_keys()
-    fs = _fields("bus")
-    bus = Bus(**{name: r.get(f, getattr(base.bus, name)) for name, f in fs.items()})
-
-    arrays_data = data["arrays"]
-    if not isinstance(arrays_data, list):
-        raise DesignError(f"expected an array of tables [[arrays]], found {_fmt(arrays_data)}", source, "[arrays]")
-    arrays = []
-    default_arrays = _paper_arrays()
-    for j, entry in enumerate(arrays_data):
-        r = _Reader(source, "arrays", entry, index=j)
-        r.check_keys()
-        fs = _fields("arrays")
-        d = default_arrays[j] if j < len(default_arrays) else SolarArray()
-        freqs = r.get(fs["frequencies_hz"], d.frequencies_hz)
-        m = len(freqs)
-        explicit = [k for k in ("modal_momentum_sqrt_kg", "modal_angular_momentum_sqrt_kg_m") if k in entry]
-        if explicit and len(explicit) != 2:
-            missing = ({"modal_momentum_sqrt_kg", "modal_angular_momentum_sqrt_kg_m"} - set(explicit)).pop()
-            r.fail(missing, "both modal_momentum_sqrt_kg and modal_angular_momentum_sqrt_kg_m", "only one of them")
-        if explicit and "mode_kinds" in entry:
-            r.fail("mode_kinds", "either mode_kinds or explicit modal matrices, not both", entry["mode_kinds"])
-        kinds = None
-        if not explicit:
-            default_kinds = d.mode_kinds if d.mode_kinds is not None and len(d.mode_kinds) == m else None
-            kinds = r.get(fs["mode_kinds"], default_kinds, m)
-            if kinds is None:
-                r.fail("mode_kinds", f"one kind per mode ({m}) from {MODE_KINDS}", "nothing")
-        arrays.append(
-            SolarArray(
-                mass_kg=r.get(fs["mass_kg"], d.mass_kg),
-                span_m=r.get(fs["span_m"], d.span_m),
-                width_m=r.get(fs["width_m"], d.width_m),
-                position_m=r.get(fs["position_m"], d.position_m),
-                rotation=r.get(fs["rotation"], d.rotation),
-                frequencies_hz=freqs,
-                damping_ratio=r.get(fs["damping_ratio"], np.full(m, 0.007), m),
-                mode_kinds=kinds,
-                modal_momentum_sqrt_kg=r.get(fs["modal_momentum_sqrt_kg"], None, m) if explicit else None,
-                modal_angular_momentum_sqrt_kg_m=(
-                    r.get(fs["modal_angular_momentum_sqrt_kg_m"], None, m) if explicit else None),
-            )
-        )
-
-    r = _Reader(source, "controller", data["controller"])
-    r.check_keys()
-    fs = _fields("controller")
-    controller = Controller(**{name: r.get(f, getattr(base.controller, name), 3) for name, f in fs.items()})
-
-    r = _Reader(source, "requirements", data["requirements"])
-    r.check_keys()
-    fs = _fields("requirements")
-    requirements = Requirements(**{name: r.get(f, getattr(base.requirements, name)) for name, f in fs.items()})
-
-    cmg = base.cmg
-    if "cmg" in data:
-        r = _Reader(source, "cmg", data["cmg"])
-        r.check_keys()
-        fs = _fields("cmg")
-        cmg = CmgCluster(**{name: r.get(f, getattr(base.cmg, name)) for name, f in fs.items()})
-        if len(np.unique(cmg.harmonic_numbers)) != len(cmg.harmonic_numbers):
-            r.fail("harmonic_numbers", "each harmonic once", np.asarray(cmg.harmonic_numbers).tolist())
-        if len(cmg.harmonic_amplitude_ratios) != len(cmg.harmonic_numbers):
-            r.fail("harmonic_amplitude_ratios", f"one ratio per harmonic ({len(cmg.harmonic_numbers)})",
-                   f"{len(cmg.harmonic_amplitude_ratios)} ratios")
-        if np.any(cmg.rotor_transverse_inertia_kg_m2 <= 0) or np.any(
-                cmg.rotor_spin_inertia_kg_m2 > 2 * cmg.rotor_transverse_inertia_kg_m2):
-            r.fail("rotor_spin_inertia_kg_m2", "I_s <= 2 I_t (triangle inequality of a rigid rotor's inertia)",
-                   cmg.rotor_spin_inertia_kg_m2.tolist())
-
-    design = Design(struts, payload, bus, tuple(arrays), controller, requirements, cmg)
-    from .structure import check_mass_matrix, check_struts_constrain  # structure depends on design
-
-    check_mass_matrix(design, source)
-    check_struts_constrain(design, source)
-    return design
-
-
-def load_design(path):
-    """Read and validate a design file.
-
-    Parameters
-    ----------
-    path : str or Path
-        TOML design file.
-
-    Returns
-    -------
-    Design
-    """
-    path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise DesignError(f"cannot read the file ({exc.strerror})", path) from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise DesignError(f"not valid TOML ({exc})", path) from None
-    return design_from_dict(data, str(path))
-
-
-# ----------------------------------------------------------------------------------------------
-# Writing
-# ----------------------------------------------------------------------------------------------
-
-def _toml_value(v):
-    if isinstance(v, str):
-        return f'"{v}"'
-    if isinstance(v, (tuple, list)) and v and isinstance(v[0], str):
-        return "[" + ", ".join(f'"{s}"' for s in v) + "]"
-    arr = np.asarray(v, float)
-    if arr.ndim == 0:
-        return repr(float(arr))
-    if arr.ndim == 1:
-        return "[" + ", ".join(repr(float(x)) for x in arr) + "]"
-    rows = ",\n    ".join(_toml_value(row) for row in arr)
-    return "[\n    " + rows + ",\n]"
-
-
-def design_to_toml(design, header=""):
-    """Write a design as TOML text with every value explicit.
-
-    Parameters
-    ----------
-    design : Design
-    header : str
-        Comment lines placed at the top.
-    """
-    out = [header.rstrip() + "\n"] if header else []
-    for section in ("struts", "payload", "bus"):
-        out.append(f"[{section}]")
-        obj = getattr(design, section)
-        for f in _SCHEMA[section]:
-            out.append(f"{f.name} = {_toml_value(getattr(obj, f.name))}")
-        out.append("")
-    if not design.arrays:
-        out.insert(0, "arrays = []\n")
-    for a in design.arrays:
-        out.append("[[arrays]]")
-        for f in _SCHEMA["arrays"]:
-            value = getattr(a, f.name)
-            if value is None:
-                continue
-            out.append(f"{f.name} = {_toml_value(value)}")
-        out.append("")
-    for section in ("controller", "requirements", "cmg"):
-        out.append(f"[{section}]")
-        obj = getattr(design, section)
-        for f in _SCHEMA[section]:
-            out.append(f"{f.name} = {_toml_value(getattr(obj, f.name))}")
-        out.append("")
-    return "\n".join(out)

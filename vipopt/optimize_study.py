@@ -200,7 +200,7 @@ def _replot(out, run):
 
 
 def _design_toml(design):
-    from .design import design_to_toml
+    from .design_io import design_to_toml
 
     return design_to_toml(design, "# Optimum of the co-design study (vipopt run); every value written out.")
 

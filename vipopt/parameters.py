@@ -32,7 +32,9 @@ from functools import partial
 import numpy as np
 import pandas as pd
 
-from .design import AXES, DIRECTIONS, _SCHEMA, design_from_dict, design_to_toml
+from .design import AXES, DIRECTIONS
+from .design_io import SCHEMA as _SCHEMA
+from .design_io import design_from_dict, design_to_toml
 from .errors import DesignError
 
 __all__ = ["BATCH_PARAMETERS", "ALIASES", "parameter_names", "check_parameter", "validate_value", "batch_compatible",

@@ -432,7 +432,7 @@ def _run(study, out, quiet):
     F[~table["feasible"].to_numpy(bool)] = np.nan
     table["nondominated"] = nondominated(F)
     write_csv(table, out / "pareto.csv")
-    from .design import design_to_toml
+    from .design_io import design_to_toml
 
     (out / "designs").mkdir()
     for i, (level, best, _) in enumerate(front):

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .design import load_design
+from .design_io import load_design
 from .errors import DesignError
 from .report import git_commit, results_directory, write_json
 

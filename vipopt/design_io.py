@@ -1,0 +1,274 @@
+"""Design files: the TOML schema, the reader and the writer.
+
+Every physical input of the model lives in a design file. Keys are SI with a unit suffix
+(``mass_kg``, ``stiffness_n_per_m``). Sections ``[struts]``, ``[payload]``, ``[bus]``,
+``[[arrays]]`` (or ``arrays = []`` for none), ``[controller]`` and ``[requirements]`` must all be
+present; ``[cmg]`` (the CMG cluster of the time-domain simulation) is optional and takes
+:class:`~vipopt.design.CmgCluster`'s defaults when left out. A key left out takes the default
+of :mod:`vipopt.design`.
+
+Unknown keys are refused with the list of allowed keys, and a key that differs from an allowed
+one only in its unit suffix (``mass_g`` for ``mass_kg``) is named as a wrong unit suffix
+(:func:`vipopt.schema.read_table`). The reader parses the form of each value (a number, or one
+per strut, ...); the values themselves are checked when the design is constructed, and a
+refusal is reported with the file name: ``file: [section] key: expected ..., found ...``.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from . import schema
+from .design import (
+    AXES,
+    CMG_COUNT,
+    PAPER_ARRAY_DAMPING_RATIO,
+    PAPER_STRUT_DAMPING_N_S_PER_M,
+    PAPER_STRUT_STIFFNESS_N_PER_M,
+    Bus,
+    CmgCluster,
+    Controller,
+    Design,
+    Payload,
+    Requirements,
+    SolarArray,
+    Struts,
+)
+from .errors import DesignError
+from .schema import Field
+
+__all__ = ["SCHEMA", "SECTIONS", "OPTIONAL_SECTIONS", "design_from_dict", "load_design", "design_to_toml"]
+
+#: Keys of each section of a design file and the form of their values (:class:`vipopt.schema.Field`).
+#: ``"any"`` values are checked only on construction.
+SCHEMA = {
+    "struts": (
+        Field("stiffness_n_per_m", "per_strut"),
+        Field("damping_n_s_per_m", "per_strut"),
+        Field("upper_joints_m", "rows"),
+        Field("lower_joints_m", "rows"),
+        Field("joint_plane_separation_m", "number"),
+    ),
+    "payload": (
+        Field("mass_kg", "number"),
+        Field("inertia_kg_m2", "matrix3"),
+        Field("mass_centre_offset_m", "vector3"),
+    ),
+    "bus": (
+        Field("mass_kg", "number"),
+        Field("inertia_kg_m2", "matrix3"),
+        Field("mass_centre_offset_m", "vector3"),
+        Field("base_platform_offset_m", "vector3"),
+    ),
+    "arrays": (
+        Field("mass_kg", "number"),
+        Field("span_m", "number"),
+        Field("width_m", "number"),
+        Field("position_m", "vector3"),
+        Field("rotation", "matrix3"),
+        Field("frequencies_hz", "list"),
+        Field("damping_ratio", "per_mode_or_scalar", item="mode"),
+        Field("mode_kinds", "any"),
+        Field("modal_momentum_sqrt_kg", "any"),
+        Field("modal_angular_momentum_sqrt_kg_m", "any"),
+    ),
+    "controller": (
+        Field("proportional_gain_n_m_per_rad", "per_axis"),
+        Field("integral_gain_n_m_per_rad_s", "per_axis"),
+        Field("derivative_gain_n_m_s_per_rad", "per_axis"),
+        Field("loop_model", "string"),
+    ),
+    "requirements": (
+        Field("isolation_band_min_hz", "number"),
+        Field("max_transmissibility", "number"),
+        Field("isolation_directions", "any"),
+        Field("torque_band_max_hz", "number"),
+        Field("max_torque_deviation", "number"),
+        Field("min_gain_margin_db", "number"),
+    ),
+    "cmg": (
+        Field("skew_angle_deg", "number"),
+        Field("rotor_speed_rpm", "number"),
+        Field("rotor_mass_kg", "per_cmg", item="CMG"),
+        Field("rotor_spin_inertia_kg_m2", "per_cmg", item="CMG"),
+        Field("rotor_transverse_inertia_kg_m2", "per_cmg", item="CMG"),
+        Field("rotor_mass_centre_offset_m", "any"),
+        Field("principal_axis_misalignment_rad", "any"),
+        Field("rotor_phase_deg", "per_cmg", item="CMG"),
+        Field("positions_m", "any"),
+        Field("initial_gimbal_angles_deg", "per_cmg", item="CMG"),
+        Field("max_gimbal_rate_rad_s", "number"),
+        Field("steering_law", "string"),
+        Field("singularity_robust_gain", "number"),
+        Field("singularity_robust_decay", "number"),
+        Field("harmonic_numbers", "list"),
+        Field("harmonic_amplitude_ratios", "list"),
+    ),
+}
+SECTIONS = tuple(SCHEMA)
+#: Sections that may be left out of a design file; they then take their defaults.
+OPTIONAL_SECTIONS = ("cmg",)
+
+_MODAL_MATRICES = ("modal_momentum_sqrt_kg", "modal_angular_momentum_sqrt_kg_m")
+
+
+def _build(cls, values, source, label=None, new_label=None):
+    """Construct one section; its construction error gets the file name (and array index)."""
+    try:
+        return cls(**values)
+    except DesignError as exc:
+        raise schema.located(exc, source, label, new_label) from None
+
+
+def _struts(data, base, source):
+    def count(read):
+        return len(read.get("upper_joints_m", base.upper_joints_m))
+
+    values = schema.read_table(SCHEMA["struts"], data, source, "struts", {"strut": count})
+    n = count(values)
+    values.setdefault("stiffness_n_per_m", np.full(n, PAPER_STRUT_STIFFNESS_N_PER_M))
+    values.setdefault("damping_n_s_per_m", np.full(n, PAPER_STRUT_DAMPING_N_S_PER_M))
+    return _build(Struts, values, source)
+
+
+def _array(entry, j, base, source):
+    label = f"arrays[{j}]"
+
+    def count(read):
+        return len(read.get("frequencies_hz", base.frequencies_hz))
+
+    values = schema.read_table(SCHEMA["arrays"], entry, source, label, {"mode": count})
+    m = count(values)
+    explicit = any(k in entry for k in _MODAL_MATRICES)
+    kinds = None if explicit or base.mode_kinds is None or len(base.mode_kinds) != m else base.mode_kinds
+    out = {"mass_kg": base.mass_kg, "span_m": base.span_m, "width_m": base.width_m,
+           "position_m": base.position_m, "rotation": base.rotation, "frequencies_hz": base.frequencies_hz,
+           "damping_ratio": np.full(m, PAPER_ARRAY_DAMPING_RATIO), "mode_kinds": kinds}
+    out.update(values)
+    return _build(SolarArray, out, source, "arrays", label)
+
+
+def design_from_dict(data, source="<design>"):
+    """Build a :class:`~vipopt.design.Design` from a parsed TOML mapping, validating every key.
+
+    Parameters
+    ----------
+    data : dict
+        The parsed file.
+    source : str
+        Name of the file, used in error messages.
+
+    Raises
+    ------
+    DesignError
+        On a missing section, an unknown key, a wrong unit suffix, a bad value or shape.
+    """
+    if not isinstance(data, dict):
+        raise DesignError("expected a table of sections", source)
+    for key in data:
+        if key not in SCHEMA:
+            raise DesignError(f"unknown section; allowed sections are {', '.join(SECTIONS)}", source, f"[{key}]")
+    for section in SECTIONS:
+        if section not in data and section not in OPTIONAL_SECTIONS:
+            hint = " (write 'arrays = []' for a design without arrays)" if section == "arrays" else ""
+            raise DesignError(f"missing section; expected [{section}]{hint}", source, f"[{section}]")
+
+    base = Design()
+
+    def section(cls, name, counts=None):
+        return _build(cls, schema.read_table(SCHEMA[name], data[name], source, name, counts), source)
+
+    struts = _struts(data["struts"], base.struts, source)
+    payload = section(Payload, "payload")
+    bus = section(Bus, "bus")
+    arrays_data = data["arrays"]
+    if not isinstance(arrays_data, list):
+        raise DesignError(f"expected an array of tables [[arrays]], found {schema.fmt(arrays_data)}", source,
+                          "[arrays]")
+    arrays = tuple(_array(entry, j, base.arrays[j] if j < len(base.arrays) else SolarArray(), source)
+                   for j, entry in enumerate(arrays_data))
+    controller = section(Controller, "controller", {"axis": len(AXES)})
+    requirements = section(Requirements, "requirements")
+    cmg = section(CmgCluster, "cmg", {"CMG": CMG_COUNT}) if "cmg" in data else base.cmg
+    return _build(Design, {"struts": struts, "payload": payload, "bus": bus, "arrays": arrays,
+                           "controller": controller, "requirements": requirements, "cmg": cmg}, source)
+
+
+def load_design(path):
+    """Read and validate a design file.
+
+    Parameters
+    ----------
+    path : str or Path
+        TOML design file.
+
+    Returns
+    -------
+    Design
+    """
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise DesignError(f"cannot read the file ({exc.strerror})", path) from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise DesignError(f"not valid TOML ({exc})", path) from None
+    return design_from_dict(data, str(path))
+
+
+# ----------------------------------------------------------------------------------------------
+# Writing
+# ----------------------------------------------------------------------------------------------
+
+def _toml_value(v):
+    if isinstance(v, str):
+        return f'"{v}"'
+    if isinstance(v, (tuple, list)) and v and isinstance(v[0], str):
+        return "[" + ", ".join(f'"{s}"' for s in v) + "]"
+    arr = np.asarray(v, float)
+    if arr.ndim == 0:
+        return repr(float(arr))
+    if arr.ndim == 1:
+        return "[" + ", ".join(repr(float(x)) for x in arr) + "]"
+    rows = ",\n    ".join(_toml_value(row) for row in arr)
+    return "[\n    " + rows + ",\n]"
+
+
+def design_to_toml(design, header=""):
+    """Write a design as TOML text with every value explicit.
+
+    Parameters
+    ----------
+    design : Design
+    header : str
+        Comment lines placed at the top.
+    """
+    out = [header.rstrip() + "\n"] if header else []
+    for section in ("struts", "payload", "bus"):
+        out.append(f"[{section}]")
+        obj = getattr(design, section)
+        for f in SCHEMA[section]:
+            out.append(f"{f.name} = {_toml_value(getattr(obj, f.name))}")
+        out.append("")
+    if not design.arrays:
+        out.insert(0, "arrays = []\n")
+    for a in design.arrays:
+        out.append("[[arrays]]")
+        for f in SCHEMA["arrays"]:
+            value = getattr(a, f.name)
+            if value is None:
+                continue
+            out.append(f"{f.name} = {_toml_value(value)}")
+        out.append("")
+    for section in ("controller", "requirements", "cmg"):
+        out.append(f"[{section}]")
+        obj = getattr(design, section)
+        for f in SCHEMA[section]:
+            out.append(f"{f.name} = {_toml_value(getattr(obj, f.name))}")
+        out.append("")
+    return "\n".join(out)
