@@ -24,17 +24,17 @@ and a point that fails even there becomes a row whose ``status`` says why (its v
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
-import tomllib
 from functools import partial
 
 import numpy as np
 import pandas as pd
 
+from . import schema
 from .design import AXES, DIRECTIONS
 from .design_io import SCHEMA as _SCHEMA
-from .design_io import design_from_dict, design_to_toml
 from .errors import DesignError
 
 __all__ = ["BATCH_PARAMETERS", "ALIASES", "parameter_names", "check_parameter", "validate_value", "batch_compatible",
@@ -74,13 +74,11 @@ def check_parameter(name, source, key):
 def validate_value(design, name, value, source, key):
     """Refuse a parameter value that would make the design invalid, as the design file would.
 
-    The batch parameters are checked by writing the changed design out and reading it back, so
-    a negative stiffness or an array mode above the file's frequency limit is refused too.
+    The changed design is checked on construction, so a negative stiffness or an array mode
+    above the frequency limit is refused with the design file's message.
     """
     try:
-        changed = apply_parameters(design, {name: float(value)}, source)
-        if name in BATCH_PARAMETERS:
-            design_from_dict(tomllib.loads(design_to_toml(changed)), source)
+        apply_parameters(design, {name: float(value)}, source)
     except DesignError as exc:
         raise DesignError(f"{name} = {value:g} makes the design invalid ({exc.key}: {exc.detail})", source,
                           key) from None
@@ -100,10 +98,6 @@ def batch_compatible(design):
     return bool(np.all(zetas == zetas[0]) and same_freqs)
 
 
-def _broadcast(old, value):
-    return [value] * len(old) if isinstance(old, list) else value
-
-
 def apply_parameters(design, values, source="<parameters>"):
     """A copy of ``design`` with the named parameters set.
 
@@ -118,21 +112,38 @@ def apply_parameters(design, values, source="<parameters>"):
     Raises
     ------
     DesignError
-        When a ``section.key`` value is refused by the design-file checks.
+        When a value makes the design invalid (the construction checks of :mod:`vipopt.design`).
     """
-    generic = {n: v for n, v in values.items() if n not in BATCH_PARAMETERS}
-    if generic:
-        data = tomllib.loads(design_to_toml(design))
-        for name, value in generic.items():
+    def changed(obj, keys):  # a per-item key (one value per strut, axis, mode) takes the value for every item
+        return dataclasses.replace(obj, **{k: np.full(np.shape(getattr(obj, k)), float(v))
+                                           if np.ndim(getattr(obj, k)) else float(v) for k, v in keys.items()})
+
+    changes = {}
+    for name, value in values.items():
+        if name not in BATCH_PARAMETERS:
             section, key = name.split(".", 1)
-            tables = data[section] if section == "arrays" else [data[section]]
-            for table in tables:
-                table[key] = _broadcast(table[key], float(value))
-        design = design_from_dict(data, source)
-    if "strut_stiffness_n_per_m" in values or "strut_damping_n_s_per_m" in values:
-        design = design.with_struts(values.get("strut_stiffness_n_per_m"), values.get("strut_damping_n_s_per_m"))
-    if "array_fundamental_hz" in values or "array_damping_ratio" in values:
-        design = design.with_arrays(values.get("array_fundamental_hz"), values.get("array_damping_ratio"))
+            changes.setdefault(section, {})[key] = value
+    try:
+        sections = {}
+        for section, keys in changes.items():
+            if section == "arrays":
+                arrays = []
+                for j, a in enumerate(design.arrays):
+                    try:
+                        arrays.append(changed(a, keys))
+                    except DesignError as exc:
+                        raise schema.located(exc, None, "arrays", f"arrays[{j}]") from None
+                sections[section] = tuple(arrays)
+            else:
+                sections[section] = changed(getattr(design, section), keys)
+        if sections:
+            design = design.replace(**sections)
+        if "strut_stiffness_n_per_m" in values or "strut_damping_n_s_per_m" in values:
+            design = design.with_struts(values.get("strut_stiffness_n_per_m"), values.get("strut_damping_n_s_per_m"))
+        if "array_fundamental_hz" in values or "array_damping_ratio" in values:
+            design = design.with_arrays(values.get("array_fundamental_hz"), values.get("array_damping_ratio"))
+    except DesignError as exc:
+        raise schema.located(exc, source) from None
     return design
 
 
