@@ -539,7 +539,13 @@ def paper_arrays():
 
 @dataclass(frozen=True)
 class Design:
-    """A complete design: every physical input of the model."""
+    """A complete design: every physical input of the model.
+
+    On construction each section has checked its own values; the design then checks what spans
+    sections: a positive definite mass matrix (the arrays' modal momentum within the bus) and
+    struts that fix the payload to the bus (:func:`vipopt.structure.check_mass_matrix`,
+    :func:`vipopt.structure.check_struts_constrain`).
+    """
 
     struts: Struts = field(default_factory=Struts)
     payload: Payload = field(default_factory=Payload)
