@@ -33,7 +33,8 @@ from .analysis import corner_frequencies, isolation_peaks, modal_frequencies, to
 from .batch import BatchInputs, BatchResult, evaluate_batch
 from .certify import Certificate, certify_design
 from .design import (AXES, DIRECTIONS, Bus, CmgCluster, Controller, Design, Payload, Requirements, SolarArray,
-                     Struts, design_to_toml, load_design, paper_design)
+                     Struts, paper_design)
+from .design_io import design_to_toml, load_design
 from .errors import DesignError, VipoptError
 from .margins import AttitudeLoop, AxisMargins
 from .optimize import OBJECTIVES, VARIABLES, CoDesignProblem, DesignVariable, OptimizationResult

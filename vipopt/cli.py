@@ -73,7 +73,8 @@ def _table(ev):
 
 
 def _cmd_evaluate(args):
-    from .design import DIRECTIONS, load_design
+    from .design import DIRECTIONS
+    from .design_io import load_design
     from .requirements import evaluate
     from .studies.report import jsonable
 
@@ -103,7 +104,7 @@ def _setup_evaluate(p):
 
 
 def _cmd_check(args):
-    from .design import load_design
+    from .design_io import load_design
     from .requirements import evaluate
 
     ev = evaluate(load_design(args.design))
@@ -120,7 +121,7 @@ def _setup_certify(p):
 
 def _cmd_certify(args):
     from .certify import certify_design
-    from .design import load_design
+    from .design_io import load_design
     from .studies.report import jsonable
 
     design = load_design(args.design)

@@ -5,7 +5,7 @@ A kind module defines
 ``NAME``, ``HELP``
     its kind name and a one-line description;
 ``OPTIONS``
-    a tuple of :class:`~vipopt.studies.options.OptionSpec`, the keys of its ``[<kind>]`` table;
+    a tuple of :class:`~vipopt.schema.Field`, the keys of its ``[<kind>]`` table;
 ``parse(options, design, source, section) -> dict`` (optional)
     cross-option checks against the design; returns the parsed options (it never changes the
     dict it is given);

@@ -22,7 +22,7 @@ from ..margins import AttitudeLoop
 from ..requirements import group, group_worst, requirement_set
 from ..plots import new_figure
 from ..structure import build_model
-from .options import OptionSpec, require_increasing
+from ..schema import Field, require_increasing
 from .paper import paper_value
 from .paper_reproduction import array_summary
 from .report import progress, write_csv
@@ -48,18 +48,18 @@ def _fundamental_hz(design):
 
 
 OPTIONS = (
-    OptionSpec("fig6_damping_min", "number", 1e-4, "unit_interval"),
-    OptionSpec("fig6_damping_max", "number", 0.02, "unit_interval"),
-    OptionSpec("fig6_points", "int", 41, "positive"),
-    OptionSpec("threshold_fundamentals_hz", "numbers", [1.02, 0.005, 0.05, 0.5, 1.0], "positive"),
-    OptionSpec("damping_search_min", "number", 1e-5, "unit_interval"),
-    OptionSpec("damping_search_max", "number", 0.5, "unit_interval"),
-    OptionSpec("map_fundamental_min_hz", "number", 0.005, "positive"),
-    OptionSpec("map_fundamental_max_hz", "number", 5.0, "positive"),
-    OptionSpec("map_damping_min", "number", 1e-4, "unit_interval"),
-    OptionSpec("map_damping_max", "number", 0.1, "unit_interval"),
-    OptionSpec("map_points", "int", 14, "positive"),
-    OptionSpec("boundary_fundamentals", "int", 17, "positive"),
+    Field("fig6_damping_min", "number", 1e-4, "unit_interval"),
+    Field("fig6_damping_max", "number", 0.02, "unit_interval"),
+    Field("fig6_points", "int", 41, "positive"),
+    Field("threshold_fundamentals_hz", "numbers", [1.02, 0.005, 0.05, 0.5, 1.0], "positive"),
+    Field("damping_search_min", "number", 1e-5, "unit_interval"),
+    Field("damping_search_max", "number", 0.5, "unit_interval"),
+    Field("map_fundamental_min_hz", "number", 0.005, "positive"),
+    Field("map_fundamental_max_hz", "number", 5.0, "positive"),
+    Field("map_damping_min", "number", 1e-4, "unit_interval"),
+    Field("map_damping_max", "number", 0.1, "unit_interval"),
+    Field("map_points", "int", 14, "positive"),
+    Field("boundary_fundamentals", "int", 17, "positive"),
 )
 
 

@@ -13,15 +13,15 @@ import numpy as np
 
 from ..errors import DesignError
 from ..parameters import check_parameter, validate_value
-from .options import OptionSpec
+from ..schema import Field
 
 __all__ = ["Axis", "read_axis", "BACKEND_OPTIONS", "check_backend", "MAX_POINTS"]
 
 BACKEND_OPTIONS = (
-    OptionSpec("backend", "string", "processes", choices=("serial", "processes", "dask")),
-    OptionSpec("workers", "int", 0, "nonnegative"),
-    OptionSpec("scheduler_address", "string", ""),
-    OptionSpec("chunk", "int", 32, "positive"),
+    Field("backend", "string", "processes", choices=("serial", "processes", "dask")),
+    Field("workers", "int", 0, "nonnegative"),
+    Field("scheduler_address", "string", ""),
+    Field("chunk", "int", 32, "positive"),
 )
 
 _AXIS_KEYS = ("parameter", "min", "max", "points", "scale", "values")

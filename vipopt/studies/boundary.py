@@ -27,7 +27,7 @@ from ..parameters import evaluate_points
 from ..plots import axis_label, new_figure
 from ..requirements import GROUPS, requirement_set
 from .axes import BACKEND_OPTIONS, check_backend, read_axis
-from .options import OptionSpec
+from ..schema import Field
 from .report import write_csv
 
 __all__ = ["requirement_selector", "plot_boundary"]
@@ -36,12 +36,12 @@ NAME = "boundary"
 HELP = "feasibility boundary traced by root-finding along a parameter"
 
 OPTIONS = (
-    OptionSpec("along", "table", None),
-    OptionSpec("search", "table", None),
-    OptionSpec("requirement", "string", "all"),
-    OptionSpec("find", "string", "min", choices=("min", "max")),
-    OptionSpec("scan_points", "int", 13, "positive"),
-    OptionSpec("rtol", "number", 1e-5, "positive"),
+    Field("along", "table", None),
+    Field("search", "table", None),
+    Field("requirement", "string", "all"),
+    Field("find", "string", "min", choices=("min", "max")),
+    Field("scan_points", "int", 13, "positive"),
+    Field("rtol", "number", 1e-5, "positive"),
 ) + BACKEND_OPTIONS
 
 

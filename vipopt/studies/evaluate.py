@@ -11,7 +11,7 @@ from ..plots import new_figure, plot_transmissibility, transmissibility_limits
 from ..requirements import evaluate
 from ..statespace import frequency_response
 from ..structure import build_model
-from .options import OptionSpec, require_increasing
+from ..schema import Field, require_increasing
 from .report import write_csv, write_json
 
 __all__ = ["requirement_table", "write_transmissibility"]
@@ -20,9 +20,9 @@ NAME = "evaluate"
 HELP = "requirements, modes and transmissibility of one design"
 
 OPTIONS = (
-    OptionSpec("freq_min_hz", "number", 1e-2, "positive"),
-    OptionSpec("freq_max_hz", "number", 1e3, "positive"),
-    OptionSpec("points", "int", 1500, "positive"),
+    Field("freq_min_hz", "number", 1e-2, "positive"),
+    Field("freq_max_hz", "number", 1e3, "positive"),
+    Field("points", "int", 1500, "positive"),
 )
 
 

@@ -26,7 +26,7 @@ from ..errors import DesignError
 from ..parameters import map_chunks
 from ..plots import axis_label, new_figure
 from ..requirements import GROUPS, requirement_set
-from .options import OptionSpec
+from ..schema import Field
 from .report import requirements_from_json, write_csv
 
 __all__ = ["sample_inputs", "run_montecarlo", "plot_montecarlo"]
@@ -35,17 +35,17 @@ NAME = "montecarlo"
 HELP = "robustness to parameter scatter (probabilities, worst case)"
 
 OPTIONS = (
-    OptionSpec("samples", "int", 2000, "positive"),
-    OptionSpec("seed", "int", 0, "nonnegative"),
-    OptionSpec("array_frequency_rel_sigma", "number", 0.05, "nonnegative"),
-    OptionSpec("array_damping_rel_sigma", "number", 0.3, "nonnegative"),
-    OptionSpec("bus_inertia_rel_sigma", "number", 0.05, "nonnegative"),
-    OptionSpec("strut_stiffness_rel_tol", "number", 0.05, "unit_interval"),
-    OptionSpec("strut_damping_rel_tol", "number", 0.1, "unit_interval"),
-    OptionSpec("chunk", "int", 256, "positive"),
-    OptionSpec("backend", "string", "processes", choices=("serial", "processes", "dask")),
-    OptionSpec("workers", "int", 0, "nonnegative"),
-    OptionSpec("scheduler_address", "string", ""),
+    Field("samples", "int", 2000, "positive"),
+    Field("seed", "int", 0, "nonnegative"),
+    Field("array_frequency_rel_sigma", "number", 0.05, "nonnegative"),
+    Field("array_damping_rel_sigma", "number", 0.3, "nonnegative"),
+    Field("bus_inertia_rel_sigma", "number", 0.05, "nonnegative"),
+    Field("strut_stiffness_rel_tol", "number", 0.05, "unit_interval"),
+    Field("strut_damping_rel_tol", "number", 0.1, "unit_interval"),
+    Field("chunk", "int", 256, "positive"),
+    Field("backend", "string", "processes", choices=("serial", "processes", "dask")),
+    Field("workers", "int", 0, "nonnegative"),
+    Field("scheduler_address", "string", ""),
 )
 
 

@@ -19,11 +19,11 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from ..design import design_to_toml
+from ..design_io import design_to_toml
 from ..optimize import OBJECTIVES, CoDesignProblem
 from ..plots import new_figure
 from ..requirements import evaluate
-from .options import OptionSpec
+from ..schema import Field
 from .report import progress, write_csv
 from .variables import parse_codesign_options
 
@@ -33,13 +33,13 @@ NAME = "optimize"
 HELP = "constrained co-design with IPOPT (multi-start, exact re-check)"
 
 OPTIONS = (
-    OptionSpec("objective", "string", "min_isolation_peak", choices=tuple(OBJECTIVES)),
-    OptionSpec("starts", "int", 3, "positive"),
-    OptionSpec("seed", "int", 0, "nonnegative"),
-    OptionSpec("min_phase_margin_deg", "number", 0.0, "nonnegative"),
-    OptionSpec("gain_margin_band_min_hz", "number", 0.6, "positive"),
-    OptionSpec("spare_slots", "int", 6, "nonnegative"),
-    OptionSpec("variables", "table", None),
+    Field("objective", "string", "min_isolation_peak", choices=tuple(OBJECTIVES)),
+    Field("starts", "int", 3, "positive"),
+    Field("seed", "int", 0, "nonnegative"),
+    Field("min_phase_margin_deg", "number", 0.0, "nonnegative"),
+    Field("gain_margin_band_min_hz", "number", 0.6, "positive"),
+    Field("spare_slots", "int", 6, "nonnegative"),
+    Field("variables", "table", None),
 )
 parse = parse_codesign_options
 

@@ -19,7 +19,7 @@ from ..plots import new_figure, plot_transmissibility, transmissibility_limits
 from ..requirements import evaluate
 from ..statespace import frequency_response
 from ..structure import build_model
-from .options import OptionSpec, require_increasing
+from ..schema import Field, require_increasing
 from .paper import paper_value
 from .evaluate import write_transmissibility
 from .report import progress, write_csv, write_json
@@ -43,12 +43,12 @@ def array_summary(design):
 
 
 OPTIONS = (
-    OptionSpec("fig4_array_fundamentals_hz", "numbers", [0.005, 0.05, 0.5, 1.0], "positive"),
-    OptionSpec("fig5_array_fundamental_hz", "number", 1.0, "positive"),
-    OptionSpec("fig5_array_damping_ratios", "numbers", [0.001, 0.0015, 0.007, 0.02, 0.05], "unit_interval"),
-    OptionSpec("freq_min_hz", "number", 1e-3, "positive"),
-    OptionSpec("freq_max_hz", "number", 1e3, "positive"),
-    OptionSpec("points", "int", 2500, "positive"),
+    Field("fig4_array_fundamentals_hz", "numbers", [0.005, 0.05, 0.5, 1.0], "positive"),
+    Field("fig5_array_fundamental_hz", "number", 1.0, "positive"),
+    Field("fig5_array_damping_ratios", "numbers", [0.001, 0.0015, 0.007, 0.02, 0.05], "unit_interval"),
+    Field("freq_min_hz", "number", 1e-3, "positive"),
+    Field("freq_max_hz", "number", 1e3, "positive"),
+    Field("points", "int", 2500, "positive"),
 )
 
 

@@ -23,13 +23,13 @@ import warnings
 import numpy as np
 import pandas as pd
 
-from ..design import design_to_toml
+from ..design_io import design_to_toml
 from ..errors import DesignError
 from ..optimize import OBJECTIVES, CoDesignProblem
 from ..pareto import (EPSILON_QUANTITIES, dominated_count, epsilon_value, finite, gaps_to_front, hypervolume_2d,
                       minimised, natural_units, nondominated, run_nsga2, solve_front)
 from ..plots import axis_label, new_figure
-from .options import OptionSpec
+from ..schema import Field
 from .report import write_csv
 from .variables import parse_codesign_options
 
@@ -39,18 +39,18 @@ NAME = "pareto"
 HELP = "two-objective fronts by the epsilon-constraint method (IPOPT)"
 
 OPTIONS = (
-    OptionSpec("objective", "string", "min_isolation_peak", choices=tuple(OBJECTIVES)),
-    OptionSpec("epsilon", "string", "min_gain_margin_db", choices=tuple(EPSILON_QUANTITIES)),
-    OptionSpec("epsilon_sense", "string", "", choices=("min", "max")),
-    OptionSpec("epsilon_values", "numbers", None),
-    OptionSpec("starts", "int", 2, "positive"),
-    OptionSpec("seed", "int", 0, "nonnegative"),
-    OptionSpec("compare_nsga2", "bool", False),
-    OptionSpec("nsga2_population", "int", 40, "positive"),
-    OptionSpec("nsga2_min_evaluations", "int", 0, "nonnegative"),
-    OptionSpec("gain_margin_band_min_hz", "number", 0.6, "positive"),
-    OptionSpec("spare_slots", "int", 6, "positive"),
-    OptionSpec("variables", "table", None),
+    Field("objective", "string", "min_isolation_peak", choices=tuple(OBJECTIVES)),
+    Field("epsilon", "string", "min_gain_margin_db", choices=tuple(EPSILON_QUANTITIES)),
+    Field("epsilon_sense", "string", "", choices=("min", "max")),
+    Field("epsilon_values", "numbers", None),
+    Field("starts", "int", 2, "positive"),
+    Field("seed", "int", 0, "nonnegative"),
+    Field("compare_nsga2", "bool", False),
+    Field("nsga2_population", "int", 40, "positive"),
+    Field("nsga2_min_evaluations", "int", 0, "nonnegative"),
+    Field("gain_margin_band_min_hz", "number", 0.6, "positive"),
+    Field("spare_slots", "int", 6, "positive"),
+    Field("variables", "table", None),
 )
 
 

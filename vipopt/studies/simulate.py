@@ -31,7 +31,7 @@ from ..plots import new_figure
 from ..simulate import MOUNTINGS, check_steps, harmonic_rate_response, simulate
 from ..statespace import frequency_response
 from ..structure import build_model
-from .options import OptionSpec
+from ..schema import Field
 from .paper import paper_value
 from .report import write_csv
 
@@ -41,16 +41,16 @@ NAME = "simulate"
 HELP = "time-domain attitude simulation with CMG imbalance, with and without the VIP (Figs. 7-8)"
 
 OPTIONS = (
-    OptionSpec("duration_s", "number", 100.0, "positive"),
-    OptionSpec("step_s", "number", 5e-4, "positive"),
-    OptionSpec("control_step_s", "number", 5e-3, "positive"),
-    OptionSpec("initial_attitude_deg", "numbers", [1.5, 1.5, 1.5]),
-    OptionSpec("jitter_window_s", "number", 10.0, "positive"),
-    OptionSpec("history_step_s", "number", 0.05, "positive"),
-    OptionSpec("fine_window_s", "number", 0.1, "positive"),
-    OptionSpec("mountings", "strings", ["rigid", "vip"], choices=MOUNTINGS),
-    OptionSpec("phase_samples", "int", 2000, "nonnegative"),
-    OptionSpec("seed", "int", 0, "nonnegative"),
+    Field("duration_s", "number", 100.0, "positive"),
+    Field("step_s", "number", 5e-4, "positive"),
+    Field("control_step_s", "number", 5e-3, "positive"),
+    Field("initial_attitude_deg", "numbers", [1.5, 1.5, 1.5]),
+    Field("jitter_window_s", "number", 10.0, "positive"),
+    Field("history_step_s", "number", 0.05, "positive"),
+    Field("fine_window_s", "number", 0.1, "positive"),
+    Field("mountings", "strings", ["rigid", "vip"], choices=MOUNTINGS),
+    Field("phase_samples", "int", 2000, "nonnegative"),
+    Field("seed", "int", 0, "nonnegative"),
 )
 
 

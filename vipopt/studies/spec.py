@@ -27,9 +27,9 @@ from pathlib import Path
 import numpy as np
 
 from . import KINDS
-from ..design import load_design
+from ..design_io import load_design
 from ..errors import DesignError
-from .options import read_options
+from ..schema import read_table
 from .report import git_commit, package_version, results_directory, write_json
 
 __all__ = ["Study", "load_study", "run_study"]
@@ -108,7 +108,7 @@ def load_study(path):
     design_path = (path.parent / head["design"]).resolve()
     design = load_design(design_path)
     spec = KINDS[kind]
-    options = read_options(spec.options, data.get(kind, {}), src, kind)
+    options = read_table(spec.options, data.get(kind, {}), src, kind)
     if spec.parse is not None:
         options = spec.parse(options, design, src, kind)
     return Study(path, name, kind, design_path, design, options)

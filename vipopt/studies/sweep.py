@@ -25,7 +25,7 @@ from ..parameters import evaluate_points
 from ..plots import axis_label, new_figure
 from ..requirements import GROUPS, requirement_set
 from .axes import BACKEND_OPTIONS, check_backend, read_axis
-from .options import OptionSpec
+from ..schema import Field
 from .report import requirements_from_json, write_csv
 
 __all__ = ["run_sweep", "plot_sweep", "base_values"]
@@ -33,7 +33,7 @@ __all__ = ["run_sweep", "plot_sweep", "base_values"]
 NAME = "sweep"
 HELP = "1-D and 2-D grids over design parameters with every requirement's slack"
 
-OPTIONS = (OptionSpec("x", "table", None), OptionSpec("y", "table", None)) + BACKEND_OPTIONS
+OPTIONS = (Field("x", "table", None), Field("y", "table", None)) + BACKEND_OPTIONS
 
 
 def parse(o, design, source, section):
