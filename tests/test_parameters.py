@@ -61,3 +61,18 @@ def test_apply_parameters_matches_editing_the_design_file():
 def test_apply_parameters_names_its_source():
     with pytest.raises(DesignError, match=r"^points.csv: \[payload\] mass_kg: expected positive values"):
         apply_parameters(paper_design(), {"payload.mass_kg": -1.0}, "points.csv")
+
+
+def test_a_point_the_design_refuses_is_a_row_with_its_status():
+    import math
+
+    import vipopt
+    from vipopt.parameters import evaluate_points
+
+    d = vipopt.paper_design()
+    t = evaluate_points(d, ["strut_stiffness_n_per_m"], [[1e5], [-5.0], [2e5]], backend="serial")
+    assert list(t.status.str.split(":").str[0]) == ["ok", "invalid", "ok"]
+    assert "[struts] stiffness_n_per_m" in t.status.iloc[1]
+    assert math.isnan(t.isolation_rz.iloc[1]) and not t.feasible.iloc[1]
+    ev = vipopt.evaluate(d.with_struts(2e5))
+    assert abs(t.isolation_rz.iloc[2] - next(r.value for r in ev.requirements if r.name == "isolation_rz")) < 1e-9

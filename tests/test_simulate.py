@@ -233,7 +233,7 @@ def test_exact_discretisation_equals_an_adaptive_solve_of_the_same_inputs():
     error for the input it models."""
     from scipy.integrate import solve_ivp
 
-    from vipopt.cmg import _PhasorPattern
+    from vipopt.cmg import PhasorPattern
     from vipopt.design import paper_design
     from vipopt.simulate import linear_plant, simulate
     from vipopt.structure import first_order
@@ -242,7 +242,7 @@ def test_exact_discretisation_equals_an_adaptive_solve_of_the_same_inputs():
     res = simulate(d, 0.2, mounting="vip")
     p = linear_plant(d, "vip")
     A, B = first_order(p.M, p.C, p.K, p.U)
-    pattern = _PhasorPattern(d.cmg)
+    pattern = PhasorPattern(d.cmg)
     w = d.cmg.rotor_speed_rad_s * np.asarray(d.cmg.harmonic_numbers)
     T, x = res.control_step_s, res.state[0].copy()
     for k in range(len(res.cmg_torque_n_m)):

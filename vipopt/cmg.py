@@ -48,7 +48,7 @@ import numpy as np
 
 from .layout import FORCE, TORQUE
 
-__all__ = ["gimbal_axes", "spin_axes", "jacobian", "cluster_momentum", "rotor_inertia_about_centre",
+__all__ = ["PhasorPattern", "gimbal_axes", "spin_axes", "jacobian", "cluster_momentum", "rotor_inertia_about_centre",
            "imbalance_wrench", "imbalance_phasors", "steering_rates", "STEERING_LAWS"]
 
 STEERING_LAWS = ("singularity_robust", "pseudo_inverse")
@@ -157,7 +157,7 @@ def imbalance_wrench(cluster, gimbal_angles_rad, time_s):
     return out
 
 
-class _PhasorPattern:
+class PhasorPattern:
     """Constant per-rotor factors of the disturbance phasors (depend only on the cluster)."""
 
     def __init__(self, cluster):
@@ -192,7 +192,7 @@ def imbalance_phasors(cluster, gimbal_angles_rad):
     ----------
     Eqs. 5-6, seed paper; the derivation is in the module docstring.
     """
-    return _PhasorPattern(cluster).phasors(gimbal_angles_rad)
+    return PhasorPattern(cluster).phasors(gimbal_angles_rad)
 
 
 def steering_rates(cluster, gimbal_angles_rad, momentum_rate_cmd_n_m):

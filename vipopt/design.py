@@ -61,7 +61,7 @@ PAPER_LOWER_JOINTS_M = np.array(
     [[0.25, 0.25 * _S3, 0.0], [-0.5, 0.0, 0.0], [0.25, -0.25 * _S3, 0.0],
      [0.25, -0.25 * _S3, 0.0], [-0.5, 0.0, 0.0], [0.25, 0.25 * _S3, 0.0]]
 )
-# Cubic hexapod with equal joint radii R: joint planes R/sqrt(2) apart (model-notes.md).
+# Cubic hexapod with equal joint radii R: joint planes R/sqrt(2) apart (docs/model.md, "Strut geometry").
 CUBIC_JOINT_PLANE_SEPARATION_M = 0.5 / math.sqrt(2.0)
 PAPER_STRUT_STIFFNESS_N_PER_M = 150_000.0
 PAPER_STRUT_DAMPING_N_S_PER_M = 800.0

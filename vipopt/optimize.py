@@ -399,7 +399,8 @@ class CoDesignProblem:
 
     # -- scaled vector <-> physical values -------------------------------------------------
 
-    def _layout(self):
+    def variable_layout(self):
+        """Variable name to (DesignVariable, slice of the scaled vector), and the vector's length."""
         N = self.design.struts.count
         out, start = {}, 0
         for v in self.variables:
@@ -412,7 +413,7 @@ class CoDesignProblem:
         """Physical k (N,), c (N,), fundamental (Hz) and damping for a scaled vector."""
         d = self.design
         N = d.struts.count
-        layout, _ = self._layout()
+        layout, _ = self.variable_layout()
         f0 = min(float(np.min(a.frequencies_hz)) for a in d.arrays) if d.arrays and any(
             a.mode_count for a in d.arrays) else 1.0
         zeta0 = float(d.arrays[0].damping_ratio[0]) if d.arrays and d.arrays[0].mode_count else 0.0
@@ -449,7 +450,7 @@ class CoDesignProblem:
     def scaled_start(self, design=None):
         """Scaled vector of a design's values, clipped into the bounds."""
         d = self.design if design is None else design
-        layout, n = self._layout()
+        layout, n = self.variable_layout()
         z = np.zeros(n)
         f0 = min(float(np.min(a.frequencies_hz)) for a in d.arrays) if d.arrays else 1.0
         values = {"strut_stiffness_n_per_m": d.struts.stiffness_n_per_m,
@@ -463,7 +464,7 @@ class CoDesignProblem:
         return z
 
     def bounds(self):
-        layout, n = self._layout()
+        layout, n = self.variable_layout()
         lo, hi = np.zeros(n), np.zeros(n)
         for v, sl in layout.values():
             a, b = v.scaled_bounds()
@@ -484,7 +485,7 @@ class CoDesignProblem:
 
     def _build(self, ipopt_options):
         d, req = self.design, self.req
-        layout, n = self._layout()
+        layout, n = self.variable_layout()
         z = ca.MX.sym("z", n)
         iso, tq_abs, tq_rel, gm_abs, gm_rel, pm = self._sample_sets()
         n_iso, n_tq, n_gm = len(iso) + self.spare, len(tq_abs) + self.spare, len(gm_abs) + self.spare

@@ -173,20 +173,28 @@ def _evaluate_group(base, names, points, source):
         return (_nan_values(base.requirements, len(points)), [f"invalid: {exc.key}: {exc.detail}"] * len(points),
                 base.requirements)
     req = base_g.requirements
-    designs = [apply_parameters(base_g, {n: points[i, j] for j, n in enumerate(names) if n in BATCH_PARAMETERS})
-               for i in range(len(points))]
-    values, status = None, ["ok"] * len(points)
-    if batch_compatible(base_g):
+    n = len(points)
+    values, status, designs = _nan_values(req, n), ["ok"] * n, [None] * n
+    for i in range(n):
+        try:
+            designs[i] = apply_parameters(base_g, {m: points[i, j] for j, m in enumerate(names) if m in BATCH_PARAMETERS},
+                                          source)
+        except DesignError as exc:  # a value the design refuses is a row with its status, not a crash
+            status[i] = f"invalid: {exc.key}: {exc.detail}"
+    valid = [i for i in range(n) if designs[i] is not None]
+    redo = valid
+    if valid and batch_compatible(base_g):
         try:
             with np.errstate(all="ignore"):
-                result = evaluate_batch(base_g, inputs_from_designs(base_g, designs), chunk=max(len(designs), 1))
-            values = result.requirement_values()
+                result = evaluate_batch(base_g, inputs_from_designs(base_g, [designs[i] for i in valid]),
+                                        chunk=len(valid))
+            batch = result.requirement_values()
+            for name, v in batch.items():
+                values[name][valid] = v
+            bad = np.any(np.column_stack([np.isnan(v) for v in batch.values()]), axis=1)
+            redo = [i for i, b in zip(valid, bad) if b]
         except (ArithmeticError, ValueError, np.linalg.LinAlgError):
-            values = None
-    redo = (range(len(points)) if values is None else
-            np.flatnonzero(np.any(np.column_stack([np.isnan(v) for v in values.values()]), axis=1)))
-    if values is None:
-        values = _nan_values(req, len(points))
+            redo = valid
     # points the batched path cannot represent or handle are evaluated on their own
     for i in redo:
         single, status[i] = _evaluate_single(designs[i], req)

@@ -169,7 +169,7 @@ def solve_front(problem, epsilon, levels, sense, starts=2, seed=0, quiet=True):
     kind, field = EPSILON_QUANTITIES[epsilon].kind, epsilon
     base_req = problem.req
     lo, hi = problem.bounds()
-    layout, _ = problem._layout()
+    layout, _ = problem.variable_layout()
     order = sorted(levels, reverse=(sense == "min"))  # loosest first
     rng = np.random.default_rng(seed)
     sign = -1.0 if problem.objective.sense == "max" else 1.0

@@ -50,7 +50,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from .cmg import _PhasorPattern, cluster_momentum, steering_rates
+from .cmg import PhasorPattern, cluster_momentum, steering_rates
 from .errors import DesignError
 from .geometry import skew
 from .layout import (BUS_ROTATION, BUS_TRANSLATION, MODES, PAYLOAD_ROTATION, PAYLOAD_TRANSLATION, RIGID_DOFS,
@@ -491,7 +491,7 @@ def simulate(design, duration_s=100.0, step_s=5e-4, control_step_s=5e-3, mountin
     Psi_T = np.concatenate(list(Psi_j[N]), axis=1)                         # (ns, H*6)
 
     kp, ki, kd = pid_gains(design.controller)
-    pattern = _PhasorPattern(cl)
+    pattern = PhasorPattern(cl)
     bus = plant.bus_rotation
 
     X = np.zeros((K + 1, ns))
