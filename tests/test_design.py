@@ -161,3 +161,14 @@ def test_other_sections_check_in_code():
     _refused_in_code(lambda: Requirements(isolation_directions=()), "[requirements] isolation_directions")
     _refused_in_code(lambda: CmgCluster(rotor_mass_kg=np.ones(3)), "[cmg] rotor_mass_kg", "one value per CMG (4)")
     _refused_in_code(lambda: Struts(upper_joints_m=np.zeros((0, 3))), "[struts] upper_joints_m", "shape (0, 3)")
+
+
+def test_a_single_number_stands_for_every_strut_or_axis_in_code_as_in_a_file():
+    import numpy as np
+
+    from vipopt.design import Controller, Struts
+
+    assert np.array_equal(Struts(stiffness_n_per_m=1e5).stiffness_n_per_m, np.full(6, 1e5))
+    assert np.array_equal(Controller(proportional_gain_n_m_per_rad=1e3).proportional_gain_n_m_per_rad, np.full(3, 1e3))
+    with pytest.raises(DesignError, match=r"\[struts\] damping_n_s_per_m: expected non-negative values"):
+        Struts(damping_n_s_per_m=-1.0)

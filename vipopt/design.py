@@ -95,7 +95,11 @@ def _matrix3(obj, section, name, check):
 
 
 def _values(obj, section, name, count, item, check="", maximum=math.inf):
-    return _set(obj, name, schema.values(getattr(obj, name), _key(section, name), count, item, check, maximum))
+    """One value per item; a single number stands for every item, as in a design file."""
+    value = getattr(obj, name)
+    if isinstance(value, (int, float, np.number)) and not isinstance(value, bool):
+        value = [float(value)] * count
+    return _set(obj, name, schema.values(value, _key(section, name), count, item, check, maximum))
 
 
 def _list(obj, section, name, check, maximum=math.inf):
