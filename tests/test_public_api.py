@@ -65,3 +65,21 @@ def test_optimization_result(design):
     frame = _check(result, ["array_damping_ratio", "objective", "isolation_rz", "slack_gain_margin_y_db",
                             "feasible", "solver_status"])
     assert bool(frame.feasible.iloc[0]) == result.feasible
+
+
+def test_smooth_constraint_slack_is_measured_to_the_binding_bound(design):
+    import math
+
+    problem = vipopt.CoDesignProblem(design, [vipopt.DesignVariable("array_damping_ratio", 0.001, 0.05)],
+                                     "min_array_damping")
+    rows = problem.solve().smooth_constraints
+    iso = [r for r in rows if r["name"].startswith("isolation_")]
+    assert iso and all(r["lower"] == -math.inf and r["slack"] == pytest.approx(r["upper"] - r["value"]) for r in iso)
+    tq = [r for r in rows if r["name"].startswith("torque_deviation_")]
+    assert all(r["slack"] == pytest.approx(min(r["value"] - r["lower"], r["upper"] - r["value"])) for r in tq)
+    # the epigraph form keeps its real lower bound: t^2 - |G_ii|^2 >= 0
+    epi = vipopt.CoDesignProblem(design, [vipopt.DesignVariable("array_damping_ratio", 0.001, 0.05)],
+                                 "min_isolation_peak")
+    rows = epi.solve().smooth_constraints
+    iso = [r for r in rows if r["name"].startswith("isolation_")]
+    assert iso and all(r["lower"] == 0.0 and r["upper"] == math.inf for r in iso)

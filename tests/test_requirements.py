@@ -117,4 +117,5 @@ def test_single_batch_points_json_and_cli_use_the_same_rows(paper_evaluation, tm
     assert set(rows) == {r.name for r in ev.requirements}
     assert_allclose(rows["isolation_x"]["slack"], 0.1 - rows["isolation_x"]["value"], rtol=1e-12)
     assert rows["isolation_x"]["lower"] is None and rows["gain_margin_x"]["unit"] == "dB"
+    assert rows["isolation_x"]["unit"] == "1"  # dimensionless, the same in CSV, JSON and the CLI
     assert rows["gain_margin_x"]["group"] == "gain_margin"

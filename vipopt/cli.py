@@ -66,7 +66,7 @@ def _table(ev):
     lines = [f"{'requirement':<30} {'value':>11} {'unit':>4} {'lower':>9} {'upper':>9} {'slack':>11} "
              f"{'at (Hz)':>9}  result"]
     for r in ev.requirements:
-        lines.append(f"{r.name:<30} {_fmt(r.value):>11} {r.unit or '-':>4} {_fmt(r.lower):>9} {_fmt(r.upper):>9} "
+        lines.append(f"{r.name:<30} {_fmt(r.value):>11} {r.unit:>4} {_fmt(r.lower):>9} {_fmt(r.upper):>9} "
                      f"{_fmt(r.slack):>11} {_fmt(r.freq_hz):>9}  {'pass' if r.passed else 'FAIL'}")
     lines.append(f"feasible: {ev.feasible}")
     return "\n".join(lines)

@@ -773,8 +773,8 @@ class CoDesignProblem:
         groups = {r.name: r.group for r in requirement_set(self.req)}
         smooth = []
         for lab, v, a, b_ in zip(self._labels, g_val, lbg, ubg):
-            if groups.get(lab) == "isolation" and a == 0.0:
-                a = -math.inf  # |G_ii|^2 >= 0 holds by construction: only the upper bound is a requirement
+            if groups.get(lab) == "isolation" and a == 0.0 and math.isfinite(b_):
+                a = -math.inf  # 0 <= |G_ii|^2 <= tau^2: the lower bound holds by construction
             if math.isfinite(a) or math.isfinite(b_):
                 smooth.append({"name": lab, "value": float(v), "lower": float(a), "upper": float(b_),
                                "slack": slack(float(v), float(a), float(b_))})

@@ -33,17 +33,17 @@ from .design import AXES
 from .margins import AttitudeLoop
 from .structure import build_model
 
-__all__ = ["Group", "Requirement", "GROUPS", "LIMIT_GROUPS", "group", "UNIT_SUFFIXES", "requirement_set",
+__all__ = ["Group", "Requirement", "GROUPS", "LIMIT_GROUPS", "group", "COLUMN_SUFFIXES", "requirement_set",
            "column_name", "slack", "passed", "requirement_columns", "group_worst", "worst_of", "table_values", "RequirementResult",
            "Evaluation", "evaluate"]
 
-#: Column suffix of each unit.
-UNIT_SUFFIXES = {"": "", "dB": "_db", "deg": "_deg", "Hz": "_hz", "1/s": "_per_s"}
+#: Column suffix of each unit (``"1"``: dimensionless).
+COLUMN_SUFFIXES = {"1": "", "dB": "_db", "deg": "_deg", "Hz": "_hz", "1/s": "_per_s"}
 
 
 def column_name(quantity, unit):
     """A table column: the quantity with its unit suffix last (``gain_margin_x`` -> ``gain_margin_x_db``)."""
-    return quantity + UNIT_SUFFIXES[unit]
+    return quantity + COLUMN_SUFFIXES[unit]
 
 
 @dataclass(frozen=True)
@@ -57,7 +57,7 @@ class Group:
     prefix : str
         Requirement names are ``prefix_member`` (or ``prefix`` alone without members).
     unit : str
-        A key of :data:`UNIT_SUFFIXES`.
+        A key of :data:`COLUMN_SUFFIXES`.
     bound : {"upper", "lower"}
         Which side the limit bounds.
     limit : str or None
@@ -97,10 +97,10 @@ class Group:
 
 #: The requirement groups, in the order every table lists them.
 GROUPS = (
-    Group("isolation", "isolation", "", "upper", "max_transmissibility",
+    Group("isolation", "isolation", "1", "upper", "max_transmissibility",
           lambda req: tuple(req.isolation_directions),
           "peak |G_ii| in the isolation band (f >= isolation_band_min_hz)", "isolation_max"),
-    Group("torque", "torque_deviation", "", "upper", "max_torque_deviation",
+    Group("torque", "torque_deviation", "1", "upper", "max_torque_deviation",
           lambda req: ("rx", "ry", "rz"),
           "largest | |G_ii| - 1 | for rx, ry, rz in the torque band (0 <= f <= torque_band_max_hz)",
           "torque_deviation_max"),
@@ -306,7 +306,7 @@ class RequirementResult:
         return self.requirement.passed(self.value)
 
     def __repr__(self):
-        return (f"RequirementResult({self.name}={self.value:.6g}{' ' + self.unit if self.unit else ''}, "
+        return (f"RequirementResult({self.name}={self.value:.6g}{'' if self.unit == '1' else ' ' + self.unit}, "
                 f"slack={self.slack:.4g}, {'pass' if self.passed else 'FAIL'})")
 
     def to_json_dict(self):

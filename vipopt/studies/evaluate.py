@@ -36,7 +36,7 @@ def requirement_table(evaluation):
     """The requirement rows of an evaluation as a DataFrame: name, group, unit, value, bounds,
     slack (to the binding bound), verdict and the frequency that sets the value."""
     return pd.DataFrame(
-        [{"requirement": r.name, "group": r.group, "unit": r.unit or "1", "value": r.value, "lower": r.lower,
+        [{"requirement": r.name, "group": r.group, "unit": r.unit, "value": r.value, "lower": r.lower,
           "upper": r.upper, "slack": r.slack, "passed": r.passed, "at_freq_hz": r.freq_hz}
          for r in evaluation.requirements])
 
@@ -68,7 +68,7 @@ def run(study, out, quiet):
              "Slack: the distance to the bound that binds (positive when met), in the requirement's unit.", "",
              "| requirement | value | unit | lower | upper | slack | pass | at (Hz) |", "|---|---|---|---|---|---|---|---|"]
     for r in ev.requirements:
-        lines.append(f"| {r.name} | {r.value:.5g} | {r.unit or '-'} | {r.lower:.4g} | {r.upper:.4g} | {r.slack:.4g} | "
+        lines.append(f"| {r.name} | {r.value:.5g} | {r.unit} | {r.lower:.4g} | {r.upper:.4g} | {r.slack:.4g} | "
                      f"{'yes' if r.passed else 'NO'} | {r.freq_hz:.4g} |")
     (out / "summary.md").write_text("\n".join(lines) + "\n")
     return {"feasible": ev.feasible}

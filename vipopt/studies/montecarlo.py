@@ -122,7 +122,7 @@ def run(study, out, quiet):
         k = int(np.nanargmin(np.where(np.isnan(slack), np.inf, slack)))  # the smallest slack is the worst
         vals = table[r.column].to_numpy(float)
         limit = r.upper if np.isfinite(r.upper) else r.lower
-        rows.append({"requirement": r.name, "unit": r.unit or "1", "probability_met": ok.mean(), "limit": limit,
+        rows.append({"requirement": r.name, "unit": r.unit, "probability_met": ok.mean(), "limit": limit,
                      "worst_value": vals[k], "worst_slack": slack[k], "worst_sample": int(table["sample"].iloc[k]),
                      "median_value": float(np.nanmedian(vals))})
     prob = pd.DataFrame(rows)

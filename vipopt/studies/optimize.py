@@ -48,7 +48,7 @@ def _requirement_rows(base_label, ev_base, ev_opt):
     """Every requirement at the base design (columns named after its file) and at the optimum."""
     rows = []
     for a, b in zip(ev_base.requirements, ev_opt.requirements):
-        rows.append({"requirement": a.name, "group": a.group, "unit": a.unit or "1", "lower": a.lower, "upper": a.upper,
+        rows.append({"requirement": a.name, "group": a.group, "unit": a.unit, "lower": a.lower, "upper": a.upper,
                      f"{base_label}_value": a.value, f"{base_label}_slack": a.slack,
                      f"{base_label}_passed": a.passed,
                      "optimum_value": b.value, "optimum_slack": b.slack, "optimum_passed": b.passed})
