@@ -185,3 +185,60 @@ def test_pid_gains_are_the_papers():
     for got, want in ((kp, 2000.0), (ki, 0.1), (kd, 3200.0)):
         assert got.dtype == float and got.shape == (3,)
         assert_allclose(got, want, rtol=0)
+
+
+# ----------------------------------------------------------------------------------------------
+# vipopt.stability_margins: the public routine
+# ----------------------------------------------------------------------------------------------
+
+def test_phase_crossover_at_zero_frequency():
+    # L = -0.5 / (s + 1): L(0) = -0.5 is on the negative real axis, GM = 20 log10(2) at 0 Hz
+    import vipopt
+
+    m = vipopt.stability_margins((np.array([[-1.0]]), np.array([[1.0]]), np.array([[-0.5]]), np.array([[0.0]])))
+    assert_allclose(m.gain_margin_db, 20 * np.log10(2.0), rtol=1e-12)
+    assert m.phase_crossover_hz == 0.0
+    # with a feedthrough: L = 0.5 (s - 1) / (s + 1) = 0.5 - 1 / (s + 1), |L| = 0.5 everywhere
+    m = vipopt.stability_margins((np.array([[-1.0]]), np.array([[1.0]]), np.array([[-1.0]]), np.array([[0.5]])))
+    assert_allclose(m.gain_margin_db, 20 * np.log10(2.0), rtol=1e-12) and m.phase_crossover_hz == 0.0
+    assert math.isinf(m.phase_margin_deg)
+
+
+def test_textbook_margins_and_python_control_where_it_is_right():
+    import control
+
+    import vipopt
+
+    # 4 / ((s+1)(s+2)(s+3)): phase crossover at w = sqrt(11) (Routh), |G| there 1/60, GM = 15
+    G = control.tf([4.0], [1.0, 6.0, 11.0, 6.0])
+    m = vipopt.stability_margins(G)
+    assert_allclose(m.gain_margin_db, 20 * np.log10(15.0), rtol=1e-12)
+    assert_allclose(2 * np.pi * m.phase_crossover_hz, np.sqrt(11.0), rtol=1e-12)
+    gm, pm, _, wpc, wgc, _ = control.stability_margins(G)
+    assert_allclose(20 * np.log10(gm), m.gain_margin_db, rtol=1e-9)
+    assert_allclose(wpc, 2 * np.pi * m.phase_crossover_hz, rtol=1e-9)
+    # 0.5 + 3 / (s + 1), a feedthrough: |L| = 1 at w = sqrt(15), PM = 180 - atan(3 sqrt(15) / 11)
+    G = control.tf([0.5, 3.5], [1.0, 1.0])
+    m = vipopt.stability_margins(G)
+    assert_allclose(2 * np.pi * m.gain_crossover_hz, np.sqrt(15.0), rtol=1e-12)
+    assert_allclose(m.phase_margin_deg, 180.0 - np.degrees(np.arctan2(3 * np.sqrt(15.0), 11.0)), rtol=1e-12)
+    assert math.isinf(m.gain_margin_db)
+    gm, pm, _, _, wgc, _ = control.stability_margins(G)
+    assert_allclose(pm, m.phase_margin_deg, rtol=1e-9) and math.isinf(gm)
+    # a state-space system gives the same answer as its tuple
+    ss = control.ss(control.tf([4.0], [1.0, 6.0, 11.0, 6.0]))
+    m2 = vipopt.stability_margins((ss.A, ss.B, ss.C, ss.D))
+    assert_allclose(m2.gain_margin_db, 20 * np.log10(15.0), rtol=1e-12)
+
+
+def test_stability_margins_refuses_what_it_cannot_read():
+    import control
+
+    import vipopt
+
+    with pytest.raises(ValueError, match="SISO"):
+        vipopt.stability_margins((np.eye(2), np.ones((2, 2)), np.ones((1, 2)), np.zeros((1, 2))))
+    with pytest.raises(TypeError, match="python-control system"):
+        vipopt.stability_margins("L(s)")
+    with pytest.raises(ValueError, match="continuous-time"):
+        vipopt.stability_margins(control.tf([1.0], [1.0, 0.5], 0.1))

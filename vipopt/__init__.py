@@ -36,7 +36,7 @@ from .design import (AXES, DIRECTIONS, Bus, CmgCluster, Controller, Design, Payl
                      Struts, paper_design)
 from .design_io import design_to_toml, load_design
 from .errors import DesignError, VipoptError
-from .margins import AttitudeLoop, AxisMargins
+from .margins import AttitudeLoop, AxisMargins, stability_margins
 from .optimize import OBJECTIVES, VARIABLES, CoDesignProblem, DesignVariable, OptimizationResult
 from .parameters import apply_parameters, evaluate_points, parameter_names
 from .requirements import GROUPS, Evaluation, Requirement, RequirementResult, evaluate, requirement_set
@@ -50,7 +50,7 @@ __all__ = [
     "Struts", "design_to_toml", "load_design", "paper_design", "DesignError", "VipoptError",
     "GROUPS", "Requirement", "requirement_set", "Evaluation", "RequirementResult", "evaluate",
     "frequency_response", "StructuralModel", "build_model", "corner_frequencies", "isolation_peaks",
-    "modal_frequencies", "torque_deviations", "AttitudeLoop", "AxisMargins", "Certificate", "certify_design",
+    "modal_frequencies", "torque_deviations", "AttitudeLoop", "AxisMargins", "stability_margins", "Certificate", "certify_design",
     "BatchInputs", "BatchResult", "evaluate_batch", "apply_parameters", "evaluate_points", "parameter_names",
     "OBJECTIVES", "VARIABLES", "CoDesignProblem", "DesignVariable", "OptimizationResult",
     "SimulationResult", "simulate", "Study", "load_study", "run_study",

@@ -46,7 +46,7 @@ from .layout import BUS_ROTATION, RIGID_TRANSLATION, TORQUE
 from .statespace import FlexibleSystem
 from .structure import build_model, first_order, rigid_rotation_gain
 
-__all__ = ["AttitudeLoop", "AxisMargins", "loop_margins", "pid_gains", "pid_response", "plant_realisation",
+__all__ = ["AttitudeLoop", "AxisMargins", "loop_margins", "stability_margins", "pid_gains", "pid_response", "plant_realisation",
            "closed_loop_matrix"]
 
 TWO_PI = 2.0 * np.pi
@@ -142,7 +142,18 @@ def _imag_axis_eigs(ev, lo, hi):
     return w[(w > lo) & (w < hi)]
 
 
-def _realisation_candidates(A, B, C, lo, hi):
+def _hamiltonian(A, B, C, D, gamma):
+    """Hamiltonian whose imaginary-axis eigenvalues are the frequencies where |G(jw)| = gamma, for
+    a SISO G = (A, B, C, D) with |D| != gamma (Boyd, Balakrishnan and Kabamba, Math. Control
+    Signals Systems 2, 1989)."""
+    if D == 0.0:
+        return np.block([[A, B @ B.T / gamma], [-C.T @ C / gamma, -A.T]])
+    r = D * D - gamma * gamma
+    F = A - B @ C * (D / r)
+    return np.block([[F, -gamma * (B @ B.T) / r], [gamma * (C.T @ C) / r, -F.T]])
+
+
+def _realisation_candidates(A, B, C, lo, hi, D=0.0):
     """Frequencies where |L| = 1, |L / (1 + L)| = 1/sqrt(2) or Im L = 0, from eigenvalue problems (rad/s)."""
     poles = np.linalg.eigvals(A)
     mags = np.abs(poles[np.abs(poles) > 1e-12])
@@ -160,14 +171,19 @@ def _realisation_candidates(A, B, C, lo, hi):
         Bs, Cs = Bs * math.sqrt(nc / nb), Cs / math.sqrt(nc / nb)
     n = A.shape[0]
     out = []
-    # |L(jw)| = 1: Hamiltonian at level 1 (D = 0)
-    H = np.block([[As, Bs @ Bs.T], [-Cs.T @ Cs, -As.T]])
-    out.append(_imag_axis_eigs(np.linalg.eigvals(H), lo / w0, hi / w0))
-    # |L / (1 + L)| = 1/sqrt(2) (the bandwidth): Hamiltonian of T = (A - B C, B, C) at that level,
+    D = float(D)
+    # |L(jw)| = 1: Hamiltonian at level 1 (none when |D| = 1: then |L| -> 1 only at infinity)
+    if abs(abs(D) - 1.0) > 1e-12:
+        out.append(_imag_axis_eigs(np.linalg.eigvals(_hamiltonian(As, Bs, Cs, D, 1.0)), lo / w0, hi / w0))
+    # |L / (1 + L)| = 1/sqrt(2) (the bandwidth): Hamiltonian of T = L / (1 + L) at that level,
     # so that a narrow dip of |T| between grid points is bracketed too
-    At, g = As - Bs @ Cs, 1.0 / math.sqrt(2.0)
-    H = np.block([[At, Bs @ Bs.T / g], [-Cs.T @ Cs / g, -At.T]])
-    out.append(_imag_axis_eigs(np.linalg.eigvals(H), lo / w0, hi / w0))
+    g = 1.0 / math.sqrt(2.0)
+    if D == 0.0:
+        out.append(_imag_axis_eigs(np.linalg.eigvals(_hamiltonian(As - Bs @ Cs, Bs, Cs, 0.0, g)), lo / w0, hi / w0))
+    elif D != -1.0 and abs(abs(D / (1.0 + D)) - g) > 1e-12:
+        k = 1.0 / (1.0 + D)
+        H = _hamiltonian(As - Bs @ Cs * k, Bs * k, Cs * k, D * k, g)
+        out.append(_imag_axis_eigs(np.linalg.eigvals(H), lo / w0, hi / w0))
     # Im L(jw) = 0: zeros of L(s) - L(-s) = C (sI - A)^-1 B + C (sI + A)^-1 B
     Ad = scipy.linalg.block_diag(As, -As)
     Bd = np.vstack([Bs, Bs])
@@ -208,8 +224,8 @@ def loop_margins(loop, realisation=None, omega_min_rad_s=1e-5, omega_max_rad_s=N
     ----------
     loop : callable
         Maps angular frequencies (rad/s, array) to L(jw), evaluated exactly.
-    realisation : tuple (A, B, C), optional
-        State-space realisation of L (D = 0); supplies lightly damped poles for the grid and the
+    realisation : tuple (A, B, C) or (A, B, C, D), optional
+        State-space realisation of L; supplies lightly damped poles for the grid and the
         eigenvalue candidates of every crossing.
     omega_min_rad_s, omega_max_rad_s : float
         Search range (rad/s); the upper end defaults to 100 times the largest pole.
@@ -223,10 +239,11 @@ def loop_margins(loop, realisation=None, omega_min_rad_s=1e-5, omega_max_rad_s=N
     poles = np.zeros(0)
     cands = np.zeros(0)
     if realisation is not None:
-        A, B, C = realisation
+        A, B, C = realisation[:3]
+        D = float(np.ravel(realisation[3])[0]) if len(realisation) > 3 else 0.0
         if omega_max_rad_s is None:
-            omega_max_rad_s = 100.0 * max(np.abs(np.linalg.eigvals(A)).max(), 10.0)
-        cands, poles = _realisation_candidates(A, B, C, omega_min_rad_s, omega_max_rad_s)
+            omega_max_rad_s = 100.0 * max(np.abs(np.linalg.eigvals(A)).max() if A.size else 0.0, 10.0)
+        cands, poles = _realisation_candidates(A, B, C, omega_min_rad_s, omega_max_rad_s, D)
     elif omega_max_rad_s is None:
         omega_max_rad_s = 1e4
     lo, hi = omega_min_rad_s, omega_max_rad_s
@@ -245,6 +262,14 @@ def loop_margins(loop, realisation=None, omega_min_rad_s=1e-5, omega_max_rad_s=N
 
     wgc = _refine_roots(log_mag, w, np.log(np.abs(L)))
     wpc_all = _refine_roots(imag, w, L.imag)
+    # a loop with a finite, real and negative L(0) crosses the negative real axis at 0 Hz
+    try:
+        with np.errstate(all="ignore"):
+            L0 = complex(np.asarray(loop(np.array([0.0])))[0])
+    except (np.linalg.LinAlgError, ArithmeticError, ValueError):  # a pole at 0 Hz: L(0) is infinite
+        L0 = complex(math.inf)
+    if math.isfinite(L0.real) and math.isfinite(L0.imag) and L0.real < 0 and abs(L0.imag) <= 1e-12 * abs(L0):
+        wpc_all = np.concatenate([[0.0], wpc_all])
     Lpc = loop(wpc_all) if len(wpc_all) else np.zeros(0, complex)
     neg = Lpc.real < 0
     wpc, Lpc = wpc_all[neg], Lpc[neg]
@@ -274,6 +299,82 @@ def loop_margins(loop, realisation=None, omega_min_rad_s=1e-5, omega_max_rad_s=N
         bw = brentq(t_fun, w[k - 1], w[k], xtol=1e-15 * w[k], rtol=4 * np.finfo(float).eps) / TWO_PI
     return AxisMargins(gm, pm, wpm / TWO_PI, wgm / TWO_PI, bw, grm,
                        tuple(wpc / TWO_PI), tuple(wgc / TWO_PI))
+
+
+def _siso_realisation(sys):
+    """(A, B, C, D) float arrays of a SISO python-control system or an (A, B, C, D) tuple."""
+    if isinstance(sys, (tuple, list)):
+        if len(sys) != 4:
+            raise ValueError(f"sys: expected (A, B, C, D), found a sequence of {len(sys)}")
+        A, B, C, D = (np.atleast_2d(np.asarray(m, float)) for m in sys)
+    else:
+        import control
+
+        if not isinstance(sys, control.LTI):
+            raise TypeError(f"sys: expected a python-control system or an (A, B, C, D) tuple, found "
+                            f"{type(sys).__name__}")
+        if not sys.isctime():
+            raise ValueError("sys: expected a continuous-time system, found a discrete-time one")
+        ss = control.ss(sys)
+        A, B, C, D = (np.atleast_2d(np.asarray(m, float)) for m in (ss.A, ss.B, ss.C, ss.D))
+    n = A.shape[0]
+    if A.shape != (n, n) or B.shape != (n, 1) or C.shape != (1, n) or D.shape != (1, 1):
+        raise ValueError(f"sys: expected a SISO realisation, A (n, n), B (n, 1), C (1, n), D (1, 1); found "
+                         f"{A.shape}, {B.shape}, {C.shape}, {D.shape}")
+    return A, B, C, D
+
+
+def stability_margins(sys, omega_min_rad_s=1e-5, omega_max_rad_s=None, points=2000):
+    """Exact stability margins of a SISO loop L(s), for lightly damped loops too.
+
+    A replacement for python-control's ``stability_margins``: every crossing comes from the
+    exact state-space frequency response, with eigenvalue candidates (Hamiltonian for |L| = 1,
+    zeros of L(s) - L(-s) for the real axis) and Brent refinement, so a mode with damping 1e-5
+    between grid points still sets the margin; a loop with a finite, negative L(0) has its phase
+    crossover at 0 Hz.
+
+    Parameters
+    ----------
+    sys : control.StateSpace, control.TransferFunction or tuple (A, B, C, D)
+        The loop transfer L(s), continuous time, one input and one output.
+    omega_min_rad_s, omega_max_rad_s : float
+        Search range (rad/s) above 0 Hz; the upper end defaults to 100 times the largest pole.
+    points : int
+        Points of the base logarithmic grid.
+
+    Returns
+    -------
+    AxisMargins
+        ``gain_margin_db`` (the allowed gain increase, inf when none limits it),
+        ``gain_reduction_margin_db``, ``phase_margin_deg``, the crossover frequencies (Hz) and
+        ``bandwidth_hz`` (where |L / (1 + L)| falls to 1/sqrt(2)).
+
+    Notes
+    -----
+    python-control's ``stability_margins`` reports the gain margin closest to 0 dB in either
+    direction and, on a state-space system, works on its transfer function, which loses lightly
+    damped modes at high order (docs/model.md, "python-control"); this routine reports the upward
+    margin and the gain-reduction margin apart, from the state-space realisation.
+    """
+    A, B, C, D = _siso_realisation(sys)
+    d = float(D[0, 0])
+    n = A.shape[0]
+
+    def loop(omega_rad_s):
+        w = np.atleast_1d(np.asarray(omega_rad_s, float))
+        out = np.empty(len(w), complex)
+        for start in range(0, len(w), 256):  # stacked solves in blocks (memory bound)
+            ws = w[start:start + 256]
+            Z = 1j * ws[:, None, None] * np.eye(n) - A
+            with np.errstate(all="ignore"):
+                try:
+                    x = np.linalg.solve(Z, np.broadcast_to(B, (len(ws), n, 1)))
+                except np.linalg.LinAlgError:  # a pole on a grid point
+                    x = np.stack([np.linalg.lstsq(z, B, rcond=None)[0] for z in Z])
+            out[start:start + len(ws)] = (C @ x)[:, 0, 0] + d
+        return out
+
+    return loop_margins(loop, (A, B, C, d), omega_min_rad_s, omega_max_rad_s, points)
 
 
 # ----------------------------------------------------------------------------------------------
