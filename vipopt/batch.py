@@ -282,8 +282,16 @@ def _anchor_points(roots, offsets):
     return pts.reshape(len(roots), -1)
 
 
+def _per_row(v):
+    """A band edge, scalar or one per design (N,), shaped to broadcast against (N, m) rows."""
+    v = np.asarray(v, float)
+    return v[:, None] if v.ndim else v
+
+
 def _roots_in_band(roots, lo, hi, margin=2.0):
     """The roots whose damped frequency may matter in [lo, hi], as a rectangular (N, m) array.
+
+    lo and hi are scalars or per-design arrays (N,).
 
     Roots are sorted by |Im| per design; the columns kept are those where any design has a root
     within [lo / margin, hi * margin]. Rows with fewer such roots repeat an out-of-band root,
@@ -294,7 +302,7 @@ def _roots_in_band(roots, lo, hi, margin=2.0):
     order = np.argsort(np.abs(half.imag), axis=1)
     r = np.take_along_axis(half, order, axis=1)
     f = np.abs(r.imag)
-    inside = (f >= lo / margin) & (f <= hi * margin)
+    inside = (f >= _per_row(lo) / margin) & (f <= _per_row(hi) * margin)
     cols = np.nonzero(inside.any(axis=0))[0]
     return r[:, cols]
 
@@ -309,14 +317,15 @@ def _visible(roots, res, tol=1e-9):
 
 
 def _grid(base_w, anchors, lo, hi):
-    """Sorted per-design grid of the base points and the anchors inside [lo, hi].
+    """Sorted per-design grid of the base points and the anchors inside [lo, hi] (scalars, or
+    per-design arrays (N,)).
 
     Rows are padded to a common length by repeating their last point (a repeated point adds no
     sign change and no extremum).
     """
     N = anchors.shape[0]
     w = np.concatenate([np.broadcast_to(base_w, (N, len(base_w))), anchors], axis=1)
-    w = np.where((w >= lo) & (w <= hi), w, np.nan)
+    w = np.where((w >= _per_row(lo)) & (w <= _per_row(hi)), w, np.nan)
     w = np.sort(w, axis=1)  # NaN last
     count = np.sum(~np.isnan(w), axis=1)
     w = w[:, : max(int(count.max()), 1)]
@@ -560,6 +569,13 @@ def _plant_realisation(md):
 # crossings hidden between two points shows as a local extremum near zero and is split by
 # golden section (:func:`_brackets`).
 
+# The margin search range and the density of its base grid: the single-design path searches
+# from 1e-5 rad/s (vipopt.margins.loop_margins); the density is that of the former fixed grid,
+# 80 points over 0.02-300 Hz.
+_MARGIN_OMEGA_MIN = 1e-5
+_MARGIN_POINTS_PER_DECADE = 80.0 / math.log10(300.0 / 0.02)
+
+
 def _closed_loop_modal(md, realisation):
     """Closed-loop poles mu (N, nc) and residues rho (N, 3, nc) of g_i = k_i T_ii."""
     A, B, Cth, Crt = realisation
@@ -590,12 +606,30 @@ def _abscissa(mu):
     return np.where(np.abs(a) <= 1e-9 * np.abs(mu).max(axis=1), 0.0, a)
 
 
-def _margins_cl(mu, rho, points=80):
-    """Gain and phase margins, crossover frequencies and bandwidths (N, 3) from g_i."""
+def _margin_band(mu):
+    """Per-design search range (rad/s) of the margins, as :func:`vipopt.margins.loop_margins`:
+    from 1e-5 rad/s to 100 times the largest closed-loop pole magnitude (at least 1e3 rad/s)."""
+    lo = np.full(mu.shape[0], _MARGIN_OMEGA_MIN)
+    hi = 100.0 * np.maximum(np.abs(mu).max(axis=1), 10.0)
+    return lo, hi
+
+
+def _log_grid(lo, hi, per_decade):
+    """Points spaced geometrically at per_decade over [min lo, max hi], both ends included."""
+    a, b = float(np.min(lo)), float(np.max(hi))
+    return np.geomspace(a, b, max(int(math.ceil(per_decade * math.log10(b / a))), 1) + 1)
+
+
+def _margins_cl(mu, rho, per_decade=_MARGIN_POINTS_PER_DECADE):
+    """Gain and phase margins, crossover frequencies and bandwidths (N, 3) from g_i.
+
+    Each design's search range follows its closed-loop poles (:func:`_margin_band`); the base
+    grid has per_decade points a decade over it, with the pole-anchored points added.
+    """
     N = mu.shape[0]
-    lo, hi = TWO_PI * 0.02, TWO_PI * 300.0
-    w = _grid(np.geomspace(lo, hi, points), _anchor_points(_roots_in_band(_visible(mu, rho), lo, hi), _POLE_OFFSETS),
-              lo, hi)
+    lo, hi = _margin_band(mu)
+    w = _grid(_log_grid(lo, hi, per_decade),
+              _anchor_points(_roots_in_band(_visible(mu, rho), lo, hi), _POLE_OFFSETS), lo, hi)
     g = np.swapaxes(_modal_grid(mu, w, np.ascontiguousarray(np.swapaxes(rho, 1, 2))), 1, 2).reshape(3 * N, -1)
     # one row per (design, axis)
     w3 = np.repeat(w, 3, axis=0)
