@@ -614,22 +614,29 @@ def _margin_band(mu):
     return lo, hi
 
 
-def _log_grid(lo, hi, per_decade):
-    """Points spaced geometrically at per_decade over [min lo, max hi], both ends included."""
+def _lattice(origin, lo, hi, per_decade):
+    """The points origin 10^(k / per_decade), k integer, within [min lo, max hi].
+
+    The points do not depend on the other designs of a chunk (only how many there are), so
+    neither does any design's grid once :func:`_grid` clips it to the design's own band.
+    """
     a, b = float(np.min(lo)), float(np.max(hi))
-    return np.geomspace(a, b, max(int(math.ceil(per_decade * math.log10(b / a))), 1) + 1)
+    k0 = math.ceil(per_decade * math.log10(a / origin) - 1e-9)
+    k1 = math.floor(per_decade * math.log10(b / origin) + 1e-9)
+    return origin * 10.0 ** (np.arange(k0, k1 + 1) / per_decade)
 
 
 def _margins_cl(mu, rho, per_decade=_MARGIN_POINTS_PER_DECADE):
     """Gain and phase margins, crossover frequencies and bandwidths (N, 3) from g_i.
 
     Each design's search range follows its closed-loop poles (:func:`_margin_band`); the base
-    grid has per_decade points a decade over it, with the pole-anchored points added.
+    grid has per_decade points a decade over it (and its top end), with the pole-anchored points
+    added.
     """
     N = mu.shape[0]
     lo, hi = _margin_band(mu)
-    w = _grid(_log_grid(lo, hi, per_decade),
-              _anchor_points(_roots_in_band(_visible(mu, rho), lo, hi), _POLE_OFFSETS), lo, hi)
+    anchors = _anchor_points(_roots_in_band(_visible(mu, rho), lo, hi), _POLE_OFFSETS)
+    w = _grid(_lattice(_MARGIN_OMEGA_MIN, lo, hi, per_decade), np.concatenate([anchors, hi[:, None]], axis=1), lo, hi)
     g = np.swapaxes(_modal_grid(mu, w, np.ascontiguousarray(np.swapaxes(rho, 1, 2))), 1, 2).reshape(3 * N, -1)
     # one row per (design, axis)
     w3 = np.repeat(w, 3, axis=0)
