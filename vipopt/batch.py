@@ -531,11 +531,20 @@ def _isolation(md, f_lo_hz):
 
 def _torque(md, f_hi_hz):
     hi = TWO_PI * f_hi_hz
-    base = np.concatenate([[0.0], np.geomspace(TWO_PI * 1e-4, hi, 80)])
+    w0 = TWO_PI * 1e-4
+    base = np.concatenate([[0.0], np.geomspace(w0, hi, 80)])
     # a dip of the channel sits at a transmission zero; its location is not needed: with points
     # spaced geometrically in damping ratios around every pole, phi changes sign across it
     poles = _visible(md.lam, md.res_diag[:, TORQUE, :])
-    w = _grid(base, _anchor_points(_roots_in_band(poles, TWO_PI * 1e-4, hi, 1.2), _POLE_OFFSETS), 0.0, hi)
+    # below 1e-4 Hz the grid follows the design's slowest visible pole down to a tenth of its
+    # magnitude, at the same density per decade (very soft, strongly damped struts put poles there)
+    mag = np.abs(poles)
+    mag = np.where((mag > 0) & (mag < 1e299), mag, np.inf)
+    lo = np.clip(0.1 * mag.min(axis=1), 1e-8 * w0, w0)
+    below = _lattice(w0, lo, w0, 79.0 / math.log10(hi / w0))[:-1]
+    below = np.where(below[None, :] >= lo[:, None], below[None, :], np.nan)
+    anchors = _anchor_points(_roots_in_band(poles, lo, hi, 1.2), _POLE_OFFSETS)
+    w = _grid(base, np.concatenate([anchors, below], axis=1), 0.0, hi)
     gmax, wmax, gmin, wmin = _band_extrema(md, range(6)[TORQUE], w)
     up, down = gmax - 1.0, 1.0 - gmin
     dev = np.maximum(up, down)
