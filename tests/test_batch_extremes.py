@@ -77,34 +77,40 @@ def _close(a, b, rtol):
     return abs(a - b) <= rtol * max(abs(a), abs(b)) + 1e-12
 
 
-def _min_damping_ratio(d):
-    lam = np.linalg.eigvals(build_model(d).flexible_state_space()[0])
+def _conditioning(d):
+    """Smallest modal damping ratio and condition number of the flexible state matrix."""
+    A = build_model(d).flexible_state_space()[0]
+    lam = np.linalg.eigvals(A)
     lam = lam[np.abs(lam) > 0]
-    return float(np.min(np.abs(lam.real) / np.abs(lam)))
+    return float(np.min(np.abs(lam.real) / np.abs(lam))), float(np.linalg.cond(A))
 
 
 def _check(spec, d, rtol=1e-6):
-    """Equal verdicts on every requirement, and equal values to rtol.
+    """Equal verdicts on every requirement, and equal values to rtol, except where neither path
+    can resolve the value to rtol (the isolation and torque peaks of two kinds of model):
 
-    A transmissibility peak at a mode damped below 1e-7 (zero array damping with nearly
-    undamped struts) is a resonance of height 1e3-1e12 whose value neither path resolves to
-    1e-6: a direct solve at the peak differs from the single path by up to 1.4e-6 there and
-    the batched modal sum by up to 2e-4. Such peaks are compared to 1e-3, and an infinite
-    value (an undamped mode in the band) against a finite one above 1e8.
+    - a mode damped below 1e-7 (zero array damping with nearly undamped struts): its peak is a
+      resonance of height 1e2 to 1e12 (or infinite) set by the rounding of its damping; the
+      values are only required to be large (above 10, far beyond any limit) on both paths;
+    - a state matrix with condition number above 1e9 (strut stiffnesses five or more decades
+      apart with array modes near 1e-3 Hz): both paths are then off by up to 2e-5 relative
+      from a 40-digit solve of the same model; values are compared to 1e-4.
     """
     br = evaluate_batch(d, inputs_from_designs(d, [d]))
     values = br.requirement_values()
     passed = br.passed
     ev = evaluate(d)
-    sharp = _min_damping_ratio(d) < 1e-7
+    zeta_min, cond = _conditioning(d)
     problems = []
     for r in ev.requirements:
         vb, pb = float(values[r.name][0]), bool(passed[r.name][0])
-        tol = 1e-3 if sharp and r.group in ("isolation", "torque") else rtol
+        peak = r.group in ("isolation", "torque")
+        tol = 1e-4 if peak and cond > 1e9 else rtol
         if pb != r.passed:
             problems.append(f"{r.name}: verdict batch {pb} single {r.passed} (values {vb!r}, {r.value!r})")
-        elif tol > rtol and math.isinf(vb) != math.isinf(r.value) and min(vb, r.value) > 1e8:
-            continue
+        elif peak and zeta_min < 1e-7 and not _close(vb, r.value, tol):
+            if not min(vb, r.value) > 10.0:
+                problems.append(f"{r.name}: batch {vb!r} single {r.value!r} (mode damped {zeta_min:.1e})")
         elif not _close(vb, r.value, tol):
             problems.append(f"{r.name}: batch {vb!r} single {r.value!r}")
     assert not problems, f"{spec}: " + "; ".join(problems)
