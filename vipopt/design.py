@@ -355,6 +355,8 @@ class Requirements:
         if (not isinstance(directions, (list, tuple)) or not directions
                 or any(not isinstance(d, str) or d not in DIRECTIONS for d in directions)):
             schema.fail(key, f"a non-empty list of directions from {', '.join(DIRECTIONS)}", directions)
+        if len(set(directions)) != len(directions):
+            schema.fail(key, "each direction once", list(directions))
         _set(self, "isolation_directions", tuple(directions))
         _number(self, s, "torque_band_max_hz", "positive", maximum=1e3)
         _number(self, s, "max_torque_deviation", "positive")

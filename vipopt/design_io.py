@@ -210,14 +210,13 @@ def load_design(path):
     Design
     """
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise DesignError(f"cannot read the file ({exc.strerror})", path) from None
+    text = schema.read_text_file(path, "design file")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise DesignError(f"not valid TOML ({exc})", path) from None
+    except RecursionError:
+        raise DesignError("not valid TOML (nested too deeply)", path) from None
     return design_from_dict(data, str(path))
 
 

@@ -406,3 +406,42 @@ def require_increasing(values, lo_key, hi_key, source=None, label=""):
     if not values[lo_key] < values[hi_key]:
         raise DesignError(f"expected {lo_key} < {hi_key}, found {values[lo_key]!r} >= {values[hi_key]!r}",
                           source, f"[{label}] {hi_key}")
+
+
+#: Largest input file read (bytes): design, study and run.json files are a few kilobytes.
+MAX_FILE_BYTES = 4 * 1024 * 1024
+
+
+def read_text_file(path, what="file", max_bytes=MAX_FILE_BYTES):
+    """The UTF-8 text of a regular file of at most ``max_bytes``, or one DesignError line.
+
+    Devices, FIFOs and folders are refused before they are opened (a FIFO would block, a
+    device never end); a larger file is refused with the limit; text that is not UTF-8 is
+    refused as such.
+    """
+    import os
+    import stat
+
+    p = os.fspath(path)
+    if "\0" in p:
+        raise DesignError(f"expected a {what} path, found a NUL character in it", repr(p))
+    try:
+        st = os.stat(p)
+    except OSError as exc:
+        raise DesignError(f"cannot read the {what} ({exc.strerror})", p) from None
+    if not stat.S_ISREG(st.st_mode):
+        kind = "a folder" if stat.S_ISDIR(st.st_mode) else "a device, FIFO or socket"
+        raise DesignError(f"expected a regular {what}, found {kind}", p)
+    if st.st_size > max_bytes:
+        raise DesignError(f"expected a {what} of at most {max_bytes // 1024} KiB, found {st.st_size // 1024} KiB", p)
+    try:
+        with open(p, "rb") as fh:
+            data = fh.read(max_bytes + 1)
+    except OSError as exc:
+        raise DesignError(f"cannot read the {what} ({exc.strerror})", p) from None
+    if len(data) > max_bytes:
+        raise DesignError(f"expected a {what} of at most {max_bytes // 1024} KiB, found more", p)
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise DesignError(f"expected UTF-8 text, found a byte that is not (position {exc.start})", p) from None

@@ -20,6 +20,7 @@ import numpy as np
 
 from ..design import Requirements
 from ..errors import DesignError
+from ..schema import read_text_file
 
 __all__ = ["results_directory", "write_csv", "write_json", "jsonable", "progress", "git_commit", "package_version", "requirements_from_json", "read_run_info"]
 
@@ -118,15 +119,14 @@ def read_run_info(folder):
         When the folder has no readable run.json.
     """
     path = Path(folder) / "run.json"
+    if not path.exists():
+        raise DesignError("expected a results folder written by 'vipopt run', found no run.json", folder)
     try:
-        data = json.loads(path.read_text())
-    except UnicodeDecodeError:
-        raise DesignError("expected a JSON text file, found binary data", path) from None
-    except OSError as exc:
-        raise DesignError(f"expected a results folder written by 'vipopt run', found no readable run.json "
-                          f"({exc.strerror})", folder) from None
+        data = json.loads(read_text_file(path, "run.json"))
     except json.JSONDecodeError as exc:
         raise DesignError(f"not valid JSON ({exc})", path) from None
+    except RecursionError:
+        raise DesignError("not valid JSON (nested too deeply)", path) from None
     if not isinstance(data, dict):
         raise DesignError("expected a JSON object", path)
     return data

@@ -18,6 +18,7 @@ wall time) and summary.md.
 from __future__ import annotations
 
 import platform
+import re
 import shutil
 import time
 import tomllib
@@ -29,7 +30,7 @@ import numpy as np
 from . import KINDS
 from ..design_io import load_design
 from ..errors import DesignError
-from ..schema import read_table
+from ..schema import read_table, read_text_file
 from .report import git_commit, package_version, results_directory, write_json
 
 __all__ = ["Study", "load_study", "run_study"]
@@ -65,6 +66,9 @@ class Study:
     options: dict
 
 
+#: A results folder name: portable, no path, no hidden or option-like name.
+_FOLDER_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9._-]{0,99}")
+
 _STUDY_KEYS = ("kind", "design", "name")
 
 
@@ -78,11 +82,11 @@ def load_study(path):
     """
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text())
-    except OSError as exc:
-        raise DesignError(f"cannot read the file ({exc.strerror})", path) from None
+        data = tomllib.loads(read_text_file(path, "study file"))
     except tomllib.TOMLDecodeError as exc:
         raise DesignError(f"not valid TOML ({exc})", path) from None
+    except RecursionError:
+        raise DesignError("not valid TOML (nested too deeply)", path) from None
     src = str(path)
     if "study" not in data:
         raise DesignError("missing section; expected [study] with kind and design", src, "[study]")
@@ -100,8 +104,9 @@ def load_study(path):
         raise DesignError(f"expected the path of a design file, found {_fmt(head.get('design'))}",
                           src, "[study] design")
     name = head.get("name", path.stem)
-    if not isinstance(name, str) or not name or any(c in name for c in "/\\") or name.startswith("."):
-        raise DesignError(f"expected a plain folder name, found {_fmt(name)}", src, "[study] name")
+    if not isinstance(name, str) or not _FOLDER_NAME.fullmatch(name):
+        raise DesignError(f"expected a plain folder name (letters, digits, '.', '_', '-'; at most 100 characters; "
+                          f"not starting with '.' or '-'), found {_fmt(name)}", src, "[study] name")
     for key in data:
         if key not in ("study", kind):
             raise DesignError(f"unknown section; a '{kind}' study allows [study] and [{kind}]", src, f"[{key}]")
