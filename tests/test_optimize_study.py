@@ -58,3 +58,19 @@ def test_bad_optimize_study_is_one_line_exit_2(tmp_path, body, fragment):
     assert out.returncode == 2, out.stderr
     assert len(out.stderr.strip().splitlines()) == 1 and fragment in out.stderr, out.stderr
     assert "Traceback" not in out.stderr and not (tmp_path / "r").exists()
+
+
+def test_an_infeasible_codesign_writes_the_least_violating_design_under_its_own_name(tmp_path):
+    # the paper design's torque_rz deviation (0.215) cannot drop to 0.1 with array damping capped at
+    # 0.2 %: no start is feasible
+    body = ('[optimize]\nobjective = "min_array_damping"\nstarts = 1\nspare_slots = 1\n\n'
+            "[optimize.variables.array_damping_ratio]\nlower = 0.001\nupper = 0.002\n")
+    assert main(["run", str(_study(tmp_path, body)), "--results-dir", str(tmp_path / "r"), "--quiet"]) == 0
+    out = tmp_path / "r" / "opt"
+    assert not (out / "optimum_design.toml").exists()
+    text = (out / "least_violating_design.toml").read_text()
+    assert text.startswith("# NOT feasible")
+    assert main(["check", str(out / "least_violating_design.toml")]) == 1
+    cmp_ = pd.read_csv(out / "requirements_comparison.csv")
+    assert "least_violating_slack" in cmp_ and not cmp_.least_violating_passed.all()
+    assert "least_violating_design.toml" in (out / "summary.md").read_text()

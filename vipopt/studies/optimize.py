@@ -16,6 +16,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pandas as pd
 
@@ -44,14 +46,15 @@ OPTIONS = (
 parse = parse_codesign_options
 
 
-def _requirement_rows(base_label, ev_base, ev_opt):
-    """Every requirement at the base design (columns named after its file) and at the optimum."""
+def _requirement_rows(base_label, ev_base, ev_opt, opt_label="optimum"):
+    """Every requirement at the base design (columns named after its file) and at the optimum
+    (or, without one, the least-violating start: ``opt_label``)."""
     rows = []
     for a, b in zip(ev_base.requirements, ev_opt.requirements):
         rows.append({"requirement": a.name, "group": a.group, "unit": a.unit, "lower": a.lower, "upper": a.upper,
                      f"{base_label}_value": a.value, f"{base_label}_slack": a.slack,
                      f"{base_label}_passed": a.passed,
-                     "optimum_value": b.value, "optimum_slack": b.slack, "optimum_passed": b.passed})
+                     f"{opt_label}_value": b.value, f"{opt_label}_slack": b.slack, f"{opt_label}_passed": b.passed})
     return pd.DataFrame(rows)
 
 
@@ -84,12 +87,18 @@ def run(study, out, quiet):
     table = pd.concat(frames, ignore_index=True)
     write_csv(table, out / "optimum.csv")
     ev_base = evaluate(design)
-    chosen = best or results[0]
+    # without a feasible start, the least-violating one: the largest smallest slack
+    chosen = best or max(results, key=lambda r: min((q.slack for q in r.requirements if not math.isnan(q.slack)),
+                                                    default=-math.inf))
     ev_opt = evaluate(chosen.design)
-    comparison = _requirement_rows(base_label(study), ev_base, ev_opt)
+    comparison = _requirement_rows(base_label(study), ev_base, ev_opt, "optimum" if best else "least_violating")
     write_csv(comparison, out / "requirements_comparison.csv")
     write_csv(pd.DataFrame(chosen.smooth_constraints), out / "smooth_constraints.csv")
-    (out / "optimum_design.toml").write_text(_design_toml(chosen.design))
+    design_file = "optimum_design.toml" if best else "least_violating_design.toml"
+    head = ("# Optimum of the co-design study (vipopt run); every value written out." if best else
+            f"# NOT feasible: the least-violating start ({chosen.start}) of the co-design study, which found no "
+            "design meeting every requirement; every value written out.")
+    (out / design_file).write_text(design_to_toml(chosen.design, head))
 
     history = pd.DataFrame([{"start": r.start, "best": r is best, "iteration": i, "objective_scaled": obj,
                              "primal_infeasibility": pr, "dual_infeasibility": du}
@@ -99,7 +108,7 @@ def run(study, out, quiet):
                                     "dual_infeasibility"])
     write_csv(history, out / "convergence.csv")
     plot_convergence(history, {"study": study.name, "objective": o["objective"]}, out)
-    (out / "summary.md").write_text(_summary(study, problem, results, best, comparison))
+    (out / "summary.md").write_text(_summary(study, problem, results, best, comparison, design_file))
     return {"solver": {"build_time_s": problem.build_time_s,
                        "starts": [{"start": r.start, "status": r.status, "success": r.success, "feasible": r.feasible,
                                    "iterations": r.iterations, "exchange_rounds": r.exchange_rounds,
@@ -129,11 +138,7 @@ def replot(out, run_info):
     return plot_convergence(pd.read_csv(out / "convergence.csv"), run_info, out)
 
 
-def _design_toml(design):
-    return design_to_toml(design, "# Optimum of the co-design study (vipopt run); every value written out.")
-
-
-def _summary(study, problem, results, best, comparison):
+def _summary(study, problem, results, best, comparison, design_file):
     o = study.options
     lines = [f"# Co-design: {study.name}", "",
              f"Objective: `{o['objective']}` ({OBJECTIVES[o['objective']].description}). Variables:", ""]
@@ -153,16 +158,18 @@ def _summary(study, problem, results, best, comparison):
     else:
         lines += ["Optimum: " + ", ".join(f"{k} = {np.round(v, 6) if np.ndim(v) else f'{v:.6g}'}" for k, v in best.values.items()),
                   "", f"Active requirements at the optimum (exact): {', '.join(best.active) or 'none'}.", ""]
-    label = base_label(study)
-    lines += [f"## Every requirement, base design `{study.design_path.name}` against the optimum (exact checks)", "",
+    label, opt = base_label(study), "optimum" if best else "least_violating"
+    lines += [f"## Every requirement, base design `{study.design_path.name}` against the {opt.replace('_', '-')} "
+              "design (exact checks)", "",
               "Slack: distance to the binding bound, positive when met.", "",
-              f"| requirement | bounds | {label} | slack | pass | optimum | slack | pass |",
+              f"| requirement | bounds | {label} | slack | pass | {opt} | slack | pass |",
               "|---|---|---|---|---|---|---|---|"]
     for _, r in comparison.iterrows():
         lines.append(f"| {r.requirement} | [{r.lower:g}, {r.upper:g}] | {r[label + '_value']:.5g} | "
                      f"{r[label + '_slack']:.4g} | {'yes' if r[label + '_passed'] else 'NO'} | "
-                     f"{r.optimum_value:.5g} | {r.optimum_slack:.4g} | {'yes' if r.optimum_passed else 'NO'} |")
-    lines += ["", "The smooth constraints of the last round are in `smooth_constraints.csv`; the optimum",
-              "design file is `optimum_design.toml`. Every reported optimum is re-verified with the exact",
-              "checks (Hamiltonian band peaks, exact margins, closed-loop eigenvalues).", ""]
+                     f"{r[opt + '_value']:.5g} | {r[opt + '_slack']:.4g} | {'yes' if r[opt + '_passed'] else 'NO'} |")
+    lines += ["", f"The smooth constraints of the last round are in `smooth_constraints.csv`; the design file is "
+              f"`{design_file}`" + ("" if best else " (it does NOT meet every requirement)") + ". Every reported "
+              "optimum is re-verified with the exact checks (Hamiltonian band peaks, exact margins, closed-loop "
+              "eigenvalues).", ""]
     return "\n".join(lines)
