@@ -14,8 +14,8 @@ import vipopt
 from vipopt.batch import evaluate_batch, inputs_from_designs
 from vipopt.cli import main
 from vipopt.parameters import evaluate_points
-from vipopt.requirements import (GROUPS, LIMIT_GROUPS, group_worst, passed, requirement_columns, requirement_set,
-                                 slack)
+from vipopt.requirements import (GROUPS, LIMIT_GROUPS, gain_margin_value, group_worst, passed, requirement_columns,
+                                 requirement_set, rows_worst, slack)
 
 
 @pytest.fixture(scope="module")
@@ -74,6 +74,14 @@ def test_the_set_has_one_row_per_member_with_the_column_convention():
     assert len(requirement_set(dataclasses.replace(req, isolation_directions=("rz",)))) == 8
 
 
+def test_limit_and_the_gain_margin_of_an_unstable_loop():
+    reqs = {r.name: r for r in requirement_set(vipopt.Requirements(min_gain_margin_db=7.0))}
+    assert reqs["isolation_x"].limit == 0.1 and reqs["gain_margin_y"].limit == 7.0
+    assert reqs["closed_loop_spectral_abscissa"].limit == 0.0
+    assert gain_margin_value(12.0, True) == 12.0 and gain_margin_value(12.0, False) == -math.inf
+    assert gain_margin_value(np.array([3.0, 4.0]), np.array([True, False])).tolist() == [3.0, -math.inf]
+
+
 def test_group_worst_is_the_binding_member():
     req = vipopt.Requirements()
     values = {r.name: np.array([1.0, 2.0]) for r in requirement_set(req)}
@@ -82,6 +90,9 @@ def test_group_worst_is_the_binding_member():
     assert group_worst(req, values, "gain_margin").tolist()[0] == 0.5
     assert math.isnan(group_worst(req, values, "gain_margin")[1])
     assert group_worst(req, values, "isolation").tolist() == [3.0, 2.0]
+    ev = vipopt.evaluate(vipopt.paper_design())
+    assert rows_worst(ev.requirements, "isolation") == max(r.value for r in ev.requirements if r.group == "isolation")
+    assert ev.group_worst("gain_margin") == min(r.value for r in ev.requirements if r.group == "gain_margin")
 
 
 def test_columns_and_feasibility_from_values():

@@ -31,7 +31,7 @@ import numpy as np
 from .design import AXES, DIRECTIONS
 from .layout import BUS_ROTATION, RIGID_DOFS, TORQUE
 from .margins import closed_loop_matrix, pid_gains, plant_realisation
-from .requirements import column_name, group, requirement_columns, requirement_set
+from .requirements import column_name, gain_margin_value, group, requirement_columns, requirement_set
 from .structure import first_order, parallel_axis_inertia, parametric_structure, rigid_body_modes
 
 __all__ = ["BatchInputs", "BatchResult", "evaluate_batch", "inputs_from_designs"]
@@ -129,7 +129,7 @@ class BatchResult:
 
         As in the single-design path, an unstable closed loop has no gain margin (-inf).
         """
-        unstable = ~(self.spectral_abscissa < 0)
+        stable = self.spectral_abscissa < 0
         torque_members = group("torque").members(self.requirements)
         values = {}
         for r in requirement_set(self.requirements):
@@ -138,7 +138,7 @@ class BatchResult:
             elif r.group == "torque":
                 values[r.name] = self.torque_deviation[:, torque_members.index(r.member)]
             elif r.group == "gain_margin":
-                values[r.name] = np.where(unstable, -math.inf, self.gain_margin_db[:, AXES.index(r.member)])
+                values[r.name] = gain_margin_value(self.gain_margin_db[:, AXES.index(r.member)], stable)
             else:
                 values[r.name] = self.spectral_abscissa
         return values

@@ -16,7 +16,6 @@ refusal is reported with the file name: ``file: [section] key: expected ..., fou
 
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -210,14 +209,7 @@ def load_design(path):
     Design
     """
     path = Path(path)
-    text = schema.read_text_file(path, "design file")
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise DesignError(f"not valid TOML ({exc})", path) from None
-    except RecursionError:
-        raise DesignError("not valid TOML (nested too deeply)", path) from None
-    return design_from_dict(data, str(path))
+    return design_from_dict(schema.read_toml_file(path, "design file"), str(path))
 
 
 # ----------------------------------------------------------------------------------------------

@@ -351,8 +351,7 @@ def _is_active(r, rtol=1e-3):
     """A requirement is active when its value sits within rtol of the bound that binds."""
     if not math.isfinite(r.slack):
         return False
-    bound = r.upper if math.isfinite(r.upper) and r.slack == r.upper - r.value else r.lower
-    return math.isfinite(bound) and abs(r.slack) <= rtol * abs(bound)
+    return abs(r.slack) <= rtol * abs(r.requirement.limit)
 
 
 class CoDesignProblem:

@@ -29,7 +29,7 @@ import pandas as pd
 
 from .optimize import OBJECTIVES, VARIABLES
 from .parameters import evaluate_points
-from .requirements import GROUPS, LIMIT_GROUPS, group_worst, requirement_set, table_values, worst_of
+from .requirements import GROUPS, LIMIT_GROUPS, group, group_worst, requirement_set, rows_worst, table_values
 
 __all__ = ["EpsilonQuantity", "EPSILON_QUANTITIES", "nondominated", "hypervolume_2d", "minimised", "finite", "BIG",
            "epsilon_value", "solve_front", "table_quantity", "run_nsga2", "natural_units", "gaps_to_front",
@@ -60,7 +60,7 @@ class EpsilonQuantity:
     @property
     def column(self):
         """Column of the achieved value: the group's binding value, or the variable itself."""
-        return next(g.worst_column for g in GROUPS if g.name == self.group) if self.group else self.name
+        return group(self.group).worst_column if self.group else self.name
 
 
 #: Epsilon quantities, by name: every requirement limit, then every design variable.
@@ -134,7 +134,7 @@ def epsilon_value(name, result):
     """Exact value of the epsilon quantity at an :class:`~vipopt.optimize.OptimizationResult`."""
     q = EPSILON_QUANTITIES[name]
     if q.kind == "requirement":
-        return float(worst_of(q.group, np.array([[r.value for r in result.requirements if r.group == q.group]]))[0])
+        return rows_worst(result.requirements, q.group)
     return float(np.mean(result.values[name]))
 
 

@@ -34,7 +34,7 @@ from .margins import AttitudeLoop
 from .structure import build_model
 
 __all__ = ["Group", "Requirement", "GROUPS", "LIMIT_GROUPS", "group", "COLUMN_SUFFIXES", "requirement_set",
-           "column_name", "slack", "passed", "requirement_columns", "group_worst", "worst_of", "table_values", "RequirementResult",
+           "column_name", "slack", "passed", "requirement_columns", "group_worst", "rows_worst", "gain_margin_value", "table_values", "RequirementResult",
            "Evaluation", "evaluate"]
 
 #: Column suffix of each unit (``"1"``: dimensionless).
@@ -150,6 +150,11 @@ class Requirement:
     strict: bool = False
 
     @property
+    def limit(self):
+        """The finite bound the group's limit sets (every requirement is one-sided)."""
+        return self.upper if math.isfinite(self.upper) else self.lower
+
+    @property
     def column(self):
         """Value column, unit suffix last (``gain_margin_x_db``)."""
         return column_name(self.name, self.unit)
@@ -258,10 +263,22 @@ def group_worst(requirements, values, group_name):
     """
     stack = np.column_stack([np.atleast_1d(np.asarray(values[r.name], float))
                              for r in requirement_set(requirements) if r.group == group_name])
-    return worst_of(group_name, stack)
+    return _worst(group_name, stack)
 
 
-def worst_of(group_name, stack):
+def rows_worst(results, group_name):
+    """The binding value of a group over the RequirementResult rows of one design."""
+    return float(_worst(group_name, np.array([[r.value for r in results if r.group == group_name]]))[0])
+
+
+def gain_margin_value(gain_margin_db, closed_loop_stable):
+    """The gain-margin requirement's value: the margin, or -inf where the closed loop is unstable
+    (an unstable loop has no gain margin to speak of). Scalars or arrays."""
+    return np.where(closed_loop_stable, gain_margin_db, -math.inf)
+
+
+def _worst(group_name, stack):
+    """The binding value of each row of ``stack`` (n, members) of a group's values."""
     with np.errstate(invalid="ignore"):
         out = stack.max(axis=1) if _GROUPS_BY_NAME[group_name].bound == "upper" else stack.min(axis=1)
     return np.where(np.any(np.isnan(stack), axis=1), np.nan, out)
@@ -367,7 +384,7 @@ class Evaluation:
 
     def group_worst(self, group_name):
         """The binding value of a group (see :func:`group_worst`)."""
-        return float(worst_of(group_name, np.array([[r.value for r in self.requirements if r.group == group_name]]))[0])
+        return rows_worst(self.requirements, group_name)
 
     def frame(self):
         """One row in the columns of :meth:`vipopt.batch.BatchResult.frame`: every requirement's
@@ -447,8 +464,7 @@ def evaluate(design, model=None, loop_model=None):
             value, at = torque[r.member].deviation, torque[r.member].freq_hz
         elif r.group == "gain_margin":
             m = margins[r.member]
-            # an unstable closed loop has no gain margin to speak of: its row fails with -inf
-            value, at = (m.gain_margin_db if abscissa < 0 else -math.inf), m.phase_crossover_hz
+            value, at = float(gain_margin_value(m.gain_margin_db, abscissa < 0)), m.phase_crossover_hz
         else:
             value, at = abscissa, math.nan
         results.append(RequirementResult(r, float(value), float(at)))

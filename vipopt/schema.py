@@ -408,6 +408,18 @@ def require_increasing(values, lo_key, hi_key, source=None, label=""):
                           source, f"[{label}] {hi_key}")
 
 
+def read_toml_file(path, what="file"):
+    """The parsed TOML of a file read by :func:`read_text_file`, or one DesignError line."""
+    import tomllib
+
+    try:
+        return tomllib.loads(read_text_file(path, what))
+    except tomllib.TOMLDecodeError as exc:
+        raise DesignError(f"not valid TOML ({exc})", path) from None
+    except RecursionError:
+        raise DesignError("not valid TOML (nested too deeply)", path) from None
+
+
 #: Largest input file read (bytes): design, study and run.json files are a few kilobytes.
 MAX_FILE_BYTES = 4 * 1024 * 1024
 

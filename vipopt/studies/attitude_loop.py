@@ -19,7 +19,7 @@ from ..boundary import lower_threshold
 from ..design import AXES
 from ..errors import DesignError
 from ..margins import AttitudeLoop
-from ..requirements import group, group_worst, requirement_set
+from ..requirements import gain_margin_value, group, group_worst, requirement_set
 from ..plots import new_figure
 from ..structure import build_model
 from ..schema import Field, require_increasing
@@ -106,7 +106,7 @@ def _gain_margins(loop, points=600):
     """Requirement name to gain margin (dB), -inf on every axis when the closed loop is unstable,
     as in :func:`vipopt.requirements.evaluate`."""
     stable = loop.is_stable()
-    return {f"gain_margin_{a}": (m.gain_margin_db if stable else -math.inf)
+    return {f"gain_margin_{a}": float(gain_margin_value(m.gain_margin_db, stable))
             for a, m in loop.all_margins(points=points).items()}
 
 

@@ -121,8 +121,7 @@ def run(study, out, quiet):
         slack = table[r.slack_column].to_numpy(float)
         k = int(np.nanargmin(np.where(np.isnan(slack), np.inf, slack)))  # the smallest slack is the worst
         vals = table[r.column].to_numpy(float)
-        limit = r.upper if np.isfinite(r.upper) else r.lower
-        rows.append({"requirement": r.name, "unit": r.unit, "probability_met": ok.mean(), "limit": limit,
+        rows.append({"requirement": r.name, "unit": r.unit, "probability_met": ok.mean(), "limit": r.limit,
                      "worst_value": vals[k], "worst_slack": slack[k], "worst_sample": int(table["sample"].iloc[k]),
                      "median_value": float(np.nanmedian(vals))})
     prob = pd.DataFrame(rows)
@@ -156,7 +155,7 @@ def plot_montecarlo(table, meta, out):
         vals = table[r.column].to_numpy(float)
         vals = vals[np.isfinite(vals)]
         ax.hist(vals, bins=40, color="C0", alpha=0.8)
-        ax.axvline(r.upper if np.isfinite(r.upper) else r.lower, color="k", ls="--", label="limit")
+        ax.axvline(r.limit, color="k", ls="--", label="limit")
         ax.set_xlabel(axis_label(r.column) + f" (met in {100 * table[r.pass_column].mean():.1f} %)")
         ax.set_ylabel("samples")
         ax.legend()

@@ -21,7 +21,6 @@ import platform
 import re
 import shutil
 import time
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,7 +29,7 @@ import numpy as np
 from . import KINDS
 from ..design_io import load_design
 from ..errors import DesignError
-from ..schema import read_table, read_text_file
+from ..schema import read_table, read_toml_file
 from .report import git_commit, package_version, results_directory, write_json
 
 __all__ = ["Study", "load_study", "run_study"]
@@ -81,12 +80,7 @@ def load_study(path):
         With one line naming the file and the key.
     """
     path = Path(path)
-    try:
-        data = tomllib.loads(read_text_file(path, "study file"))
-    except tomllib.TOMLDecodeError as exc:
-        raise DesignError(f"not valid TOML ({exc})", path) from None
-    except RecursionError:
-        raise DesignError("not valid TOML (nested too deeply)", path) from None
+    data = read_toml_file(path, "study file")
     src = str(path)
     if "study" not in data:
         raise DesignError("missing section; expected [study] with kind and design", src, "[study]")
