@@ -70,3 +70,82 @@ def test_study_names_that_are_no_plain_folder_name_are_refused(folder, name):
 def test_repeated_isolation_directions_are_refused():
     with pytest.raises(DesignError, match=r"\[requirements\] isolation_directions: expected each direction once"):
         vipopt.Requirements(isolation_directions=("x", "x"))
+
+
+def _run_in_process(capsys, *argv):
+    from vipopt.cli import main
+
+    code = main([str(a) for a in argv])
+    return code, capsys.readouterr().err
+
+
+def _study(folder, kind, options, design="design.toml"):
+    path = folder / f"{kind}.toml"
+    path.write_text(f'[study]\nkind = "{kind}"\ndesign = "{design}"\nname = "n"\n\n[{kind}]\n{options}\n')
+    return path
+
+
+SWEEP_AXIS = '{{ parameter = "strut_stiffness_n_per_m", min = 2.0e4, max = 2.0e6, points = {} }}'
+COUNTS = [
+    ("sweep", f"x = {SWEEP_AXIS.format(100_000)}\ny = " + SWEEP_AXIS.replace("stiffness_n_per_m", "damping_n_s_per_m")
+     .format(100_000), "[sweep] x, y points: expected at most 1,000,000 design evaluations, found 10,000,000,000, "
+     "which would take about"),
+    ("montecarlo", "samples = 1000000000", "[montecarlo] samples: expected at most 1,000,000 design evaluations"),
+    ("boundary", 'scan_points = 1000000000000\nalong = { parameter = "array_fundamental_hz", values = [0.5, 2.0] }\n'
+     'search = { parameter = "array_damping_ratio", min = 1e-4, max = 0.1 }', "[boundary] scan_points: expected at most"),
+    ("boundary", 'scan_points = 5000\nalong = { parameter = "array_fundamental_hz", min = 0.1, max = 2.0, points = 1000 }\n'
+     'search = { parameter = "array_damping_ratio", min = 1e-4, max = 0.1 }', "found 5,000,000, which would take"),
+    ("simulate", "duration_s = 1e7", "[simulate] duration_s / step_s, times the mountings: expected at most 10,000,000 "
+     "output steps, found 40,000,000,000, which would take about 16 days and 7.6 TiB of memory"),
+    ("simulate", "phase_samples = 1000000000000", "[simulate] phase_samples: expected at most 100,000 phase samples"),
+    ("evaluate", "points = 1000000000", "[evaluate] points: expected at most 200,000 frequency points"),
+    ("paper_reproduction", "points = 1000000000", "[paper_reproduction] points: expected at most 200,000"),
+    ("optimize", "starts = 100000", "[optimize] starts: expected at most 200 optimizer starts"),
+    ("attitude_loop", "map_points = 100000", "[attitude_loop] map_points squared: expected at most 4,900 map points, found 10,000,000,000"),
+    ("evaluate", "points = " + "9" * 500, "found an integer of about 500 digits"),
+]
+
+
+@pytest.mark.parametrize("kind, options, fragment", COUNTS)
+def test_counts_above_their_limit_state_the_limit_and_the_need(folder, capsys, kind, options, fragment):
+    """points = 10**9, samples = 10**9, scan_points = 10**12, duration_s = 1e7, phase_samples = 10**12 and two
+    sweep axes of 100 000 points were a MemoryError or hours of work."""
+    (folder / "chosen.toml").write_text((ROOT / "studies" / "chosen_design.toml").read_text())
+    study = _study(folder, kind, options, "chosen.toml" if kind in ("sweep", "boundary", "montecarlo") else "design.toml")
+    _one_line_exit_2(*_run_in_process(capsys, "run", study, "--results-dir", folder / "r"), fragment)
+    assert not (folder / "r").exists()
+
+
+def test_a_5000_digit_integer_is_one_line(folder, capsys):
+    text = (folder / "design.toml").read_text().replace("mass_kg = 82.8", "mass_kg = " + "9" * 5000)
+    (folder / "design.toml").write_text(text)
+    _one_line_exit_2(*_run_in_process(capsys, "check", folder / "design.toml"), "not valid TOML (Exceeds the limit")
+    (folder / "run.json").write_text('{"kind": ' + "9" * 5000 + "}")
+    _one_line_exit_2(*_run_in_process(capsys, "plot", folder), "run.json: not valid JSON")
+
+
+@pytest.mark.parametrize("where", ["design", "results-dir", "plot"])
+def test_a_nul_character_in_a_path_is_one_line(folder, capsys, where):
+    if where == "design":
+        study = _study(folder, "evaluate", "", design="d\\u0000.toml")
+        argv = ("run", study, "--results-dir", folder / "r")
+    elif where == "results-dir":
+        argv = ("run", _study(folder, "evaluate", ""), "--results-dir", str(folder / "r") + "\0x")
+    else:
+        argv = ("plot", str(folder) + "\0")
+    _one_line_exit_2(*_run_in_process(capsys, *argv), "without NUL characters")
+    assert not (folder / "r").exists()
+
+
+@pytest.mark.parametrize("old, new", [
+    ("stiffness_n_per_m = [150000.0, 150000.0, 150000.0, 150000.0, 150000.0, 150000.0]", "stiffness_n_per_m = 1e308"),
+    ("damping_n_s_per_m = [800.0, 800.0, 800.0, 800.0, 800.0, 800.0]", "damping_n_s_per_m = 1e300"),
+    ("    [0.5, 0.0, 0.0],\n    [-0.25, 0.4330127018922193, 0.0],", "    [1e308, 0.0, 0.0],\n    [-0.25, 0.4330127018922193, 0.0],"),
+    ("mass_kg = 82.8", "mass_kg = 1e308"),
+])
+def test_values_near_the_float_limit_are_refused_without_warnings(folder, old, new):
+    """1e308 N/m printed NumPy overflow warnings before the verdict (exit 1); the joint at 1e308 m warned too."""
+    text = (folder / "design.toml").read_text()
+    assert old in text
+    (folder / "design.toml").write_text(text.replace(old, new, 1))
+    _one_line_exit_2(*_vipopt("check", folder / "design.toml"), "expected numbers of magnitude at most 1e+15")

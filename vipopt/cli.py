@@ -14,6 +14,7 @@ import os
 import sys
 
 from .errors import DesignError
+from .schema import path_text
 
 __all__ = ["main"]
 
@@ -44,6 +45,7 @@ def _cmd_run(args):
 
     from .studies.spec import load_study, run_study
 
+    path_text(args.results_dir, "--results-dir", what="a folder path")
     if Path(args.results_dir).exists() and not Path(args.results_dir).is_dir():
         raise DesignError("expected a folder for the results, found a file", args.results_dir, "--results-dir")
     studies = [load_study(path) for path in args.studies]  # validate all before writing anything
@@ -150,7 +152,7 @@ def _cmd_plot(args):
 
     jobs = []
     for folder in args.results:
-        out = Path(folder)
+        out = Path(path_text(folder, "RESULTS_DIR", what="a folder path"))
         run = read_run_info(out)
         kind = KINDS.get(run.get("kind")) if isinstance(run.get("kind"), str) else None
         if kind is None or kind.plot is None:

@@ -21,9 +21,10 @@ import numpy as np
 
 from .errors import DesignError
 
-__all__ = ["Field", "NO_DEFAULT", "UNIT_SUFFIXES", "CHECKS", "fmt", "fail", "located", "unit_stem", "number",
+__all__ = ["Field", "Cost", "check_count", "NO_DEFAULT", "UNIT_SUFFIXES", "CHECKS", "fmt", "fail", "located", "unit_stem", "number",
            "array", "values", "number_list", "vector3", "matrix3", "rows", "string", "strings", "check_values",
-           "check_maximum", "read_value", "read_table"]
+           "check_maximum", "read_value", "read_table", "path_text", "read_text_file", "read_toml_file",
+           "require_increasing", "MAX_MAGNITUDE", "MAX_FILE_BYTES"]
 
 
 class _NoDefault:
@@ -36,6 +37,66 @@ NO_DEFAULT = _NoDefault()
 
 #: Value checks a :class:`Field` may name.
 CHECKS = ("positive", "nonnegative", "unit_interval", "spd", "rotation")
+
+
+@dataclass(frozen=True)
+class Cost:
+    """What one unit of a count costs, for the message that refuses a count above its limit.
+
+    Attributes
+    ----------
+    unit : str
+        One unit, for example ``"sweep point"`` (made plural with an ``s``).
+    seconds : float
+        Wall time of one unit (s), measured.
+    bytes : float
+        Memory one unit holds until the results are written (bytes), measured.
+    """
+
+    unit: str
+    seconds: float
+    bytes: float
+
+
+def _duration(seconds):
+    for size, word in ((86400 * 365, "years"), (86400, "days"), (3600, "hours"), (60, "minutes")):
+        if seconds >= 2 * size:
+            return f"{seconds / size:,.0f} {word}"
+    return f"{seconds:.0f} s"
+
+
+def _memory(n_bytes):
+    for size, word in ((2 ** 40, "TiB"), (2 ** 30, "GiB"), (2 ** 20, "MiB")):
+        if n_bytes >= size:
+            return f"{n_bytes / size:,.1f} {word}"
+    return f"{n_bytes / 1024:.0f} KiB"
+
+
+def check_count(count, limit, key, source=None, cost=None):
+    """Refuse ``count > limit`` in one line that states the limit and what the count would need.
+
+    Parameters
+    ----------
+    count : int or float
+        The units requested (a product of counts, or a duration over a step).
+    limit : int
+    key : str
+        ``"[section] key"``.
+    cost : Cost, optional
+        What one unit takes; the message then names the time and memory of ``count`` units.
+    """
+    if count <= limit:
+        return
+    unit = f" {cost.unit}s" if cost is not None else ""
+    n = _as_float(count)
+    if n < 1e20:
+        found = f"{count:,}" if isinstance(count, numbers.Integral) else f"{count:,.0f}"
+    else:
+        found = f"{n:.3g}" if math.isfinite(n) else f"an integer of about {int(count.bit_length() * 0.30103)} digits"
+    if cost is not None:
+        found += (f", which would take about {_duration(n * cost.seconds)} and {_memory(n * cost.bytes)} of memory"
+                  if math.isfinite(n * cost.bytes) else ", beyond any machine")
+    fail(key, f"at most {limit:,}{unit}", found, source, described=True)
 
 
 @dataclass(frozen=True)
@@ -64,6 +125,9 @@ class Field:
     item : str
         Word for one item of a ``"per_<item>"`` kind in messages and counts; defaults to the
         kind's suffix.
+    cost : Cost, optional
+        What one unit of an ``"int"`` count costs; a count above ``maximum`` is then refused
+        with the time and memory it would need (:func:`check_count`).
     """
 
     name: str
@@ -73,6 +137,7 @@ class Field:
     choices: tuple = ()
     maximum: float = math.inf
     item: str = ""
+    cost: Cost | None = None
 
     @property
     def per_item(self):
@@ -134,6 +199,25 @@ def located(exc, source, label=None, new_label=None):
     return DesignError(exc.detail, source if exc.source is None else exc.source, key)
 
 
+#: Largest magnitude of an input number. Every quantity of this model in SI units is far below it
+#: (stiffness 1e9 N/m is a rigid strut), and products of a few such numbers stay far from the
+#: float64 overflow at 1.8e308 that larger ones reach (1e308 N/m overflowed the stiffness sum).
+MAX_MAGNITUDE = 1e15
+
+
+def _check_magnitude(out, key, value, source):
+    if np.max(np.abs(out), initial=0.0) > MAX_MAGNITUDE:
+        fail(key, f"numbers of magnitude at most {MAX_MAGNITUDE:g} (SI units)", value, source)
+
+
+def _as_float(value):
+    """float(value), or inf for an integer too large for a float (a 400-digit TOML integer)."""
+    try:
+        return float(value)
+    except OverflowError:
+        return math.inf
+
+
 def _is_number(value):
     return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
 
@@ -142,9 +226,10 @@ def number(value, key, check="", maximum=math.inf, source=None):
     """A finite float, checked; ``key`` is named in the error."""
     if not _is_number(value):
         fail(key, "a number", value, source)
-    out = float(value)
+    out = _as_float(value)
     if not math.isfinite(out):
         fail(key, "a finite number", value, source)
+    _check_magnitude(out, key, value, source)
     if check:
         check_values(out, check, key, value, source)
     if maximum < math.inf:
@@ -178,6 +263,7 @@ def array(value, key, shape, what, check="", maximum=math.inf, source=None):
         fail(key, what, f"shape {out.shape}", source, described=True)
     if not np.isfinite(out).all():
         fail(key, "finite numbers", value, source)
+    _check_magnitude(out, key, value, source)
     if check:
         check_values(out, check, key, out, source)
     if maximum < math.inf:
@@ -302,18 +388,24 @@ def read_value(field, value, source=None, label="", count=None):
     if kind in ("number", "int"):
         if not _is_number(value):
             bad("a number")
-        if kind == "int" and not float(value).is_integer():
-            bad("an integer")
-        if not math.isfinite(float(value)):
-            bad("a finite number")
-        out = int(value) if kind == "int" else float(value)
+        if kind == "int" and isinstance(value, numbers.Integral):
+            out = int(value)  # exact, however many digits: the count limits below refuse the large
+        else:
+            if not math.isfinite(_as_float(value)):
+                bad("a finite number" if kind == "number" else "an integer")
+            if kind == "int" and not float(value).is_integer():
+                bad("an integer")
+            out = int(value) if kind == "int" else float(value)
+        if kind == "number":
+            _check_magnitude(out, key, value, source)
         vals = [out]
     elif kind == "numbers":
         if not isinstance(value, list) or not value or not all(_is_number(v) for v in value):
             bad("a non-empty list of numbers")
-        if not all(math.isfinite(float(v)) for v in value):
+        if not all(math.isfinite(_as_float(v)) for v in value):
             bad("finite numbers")
         out = vals = [float(v) for v in value]
+        _check_magnitude(out, key, value, source)
     elif kind == "string":
         out = string(value, key, source=source)
     elif kind == "strings":
@@ -348,6 +440,8 @@ def read_value(field, value, source=None, label="", count=None):
         for v in ([out] if isinstance(out, str) else out if isinstance(out, list) else []):
             if v not in field.choices:
                 fail(key, f"one of {', '.join(map(str, field.choices))}", v, source)
+    if kind == "int":  # before the checks, which take floats
+        check_count(out, field.maximum if field.maximum < math.inf else int(MAX_MAGNITUDE), key, source, field.cost)
     if field.check and len(vals):
         check_values(vals, field.check, key, value, source)
     if field.maximum < math.inf and len(vals):
@@ -408,16 +502,28 @@ def require_increasing(values, lo_key, hi_key, source=None, label=""):
                           source, f"[{label}] {hi_key}")
 
 
+def path_text(value, key, source=None, what="a path"):
+    """A path string without NUL characters (which no file system accepts), or one DesignError line."""
+    if not isinstance(value, str):
+        fail(key, what, value, source)
+    if "\0" in value:
+        fail(key, f"{what} without NUL characters", value, source)
+    return value
+
+
 def read_toml_file(path, what="file"):
     """The parsed TOML of a file read by :func:`read_text_file`, or one DesignError line."""
     import tomllib
 
+    text = read_text_file(path, what)
     try:
-        return tomllib.loads(read_text_file(path, what))
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise DesignError(f"not valid TOML ({exc})", path) from None
     except RecursionError:
         raise DesignError("not valid TOML (nested too deeply)", path) from None
+    except ValueError as exc:  # an integer of more than sys.get_int_max_str_digits() digits
+        raise DesignError(f"not valid TOML ({str(exc).split(':')[0]})", path) from None
 
 
 #: Largest input file read (bytes): design, study and run.json files are a few kilobytes.

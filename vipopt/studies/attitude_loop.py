@@ -22,7 +22,8 @@ from ..margins import AttitudeLoop
 from ..requirements import gain_margin_value, group, group_worst, requirement_set
 from ..plots import new_figure
 from ..structure import build_model
-from ..schema import Field, require_increasing
+from ..schema import Field, check_count, require_increasing
+from . import limits as L
 from .paper import paper_value
 from .paper_reproduction import array_summary
 from .report import progress, write_csv
@@ -50,7 +51,7 @@ def _fundamental_hz(design):
 OPTIONS = (
     Field("fig6_damping_min", "number", 1e-4, "unit_interval"),
     Field("fig6_damping_max", "number", 0.02, "unit_interval"),
-    Field("fig6_points", "int", 41, "positive"),
+    Field("fig6_points", "int", 41, "positive", maximum=L.MAX_DAMPING_CURVE_POINTS, cost=L.DAMPING_CURVE_POINT),
     Field("threshold_fundamentals_hz", "numbers", [1.02, 0.005, 0.05, 0.5, 1.0], "positive"),
     Field("damping_search_min", "number", 1e-5, "unit_interval"),
     Field("damping_search_max", "number", 0.5, "unit_interval"),
@@ -58,13 +59,15 @@ OPTIONS = (
     Field("map_fundamental_max_hz", "number", 5.0, "positive"),
     Field("map_damping_min", "number", 1e-4, "unit_interval"),
     Field("map_damping_max", "number", 0.1, "unit_interval"),
-    Field("map_points", "int", 14, "positive"),
-    Field("boundary_fundamentals", "int", 17, "positive"),
+    Field("map_points", "int", 14, "positive"),  # its square is held to MAX_MAP_POINTS in parse
+    Field("boundary_fundamentals", "int", 17, "positive", maximum=L.MAX_BOUNDARY_FUNDAMENTALS,
+          cost=L.BOUNDARY_FUNDAMENTAL),
 )
 
 
 def parse(o, design, source, section):
     """Refuse reversed ranges and non-positive damping on a log scale."""
+    check_count(o["map_points"] ** 2, L.MAX_MAP_POINTS, f"[{section}] map_points squared", source, L.MAP_POINT)
     require_increasing(o, "fig6_damping_min", "fig6_damping_max", source, section)
     require_increasing(o, "damping_search_min", "damping_search_max", source, section)
     require_increasing(o, "map_fundamental_min_hz", "map_fundamental_max_hz", source, section)

@@ -7,13 +7,13 @@ An axis is ``{ parameter, min, max, points, scale }`` (scale ``"log"``, the defa
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 
 from ..errors import DesignError
 from ..parameters import check_parameter, validate_value
-from ..schema import Field
+from ..schema import Field, fmt, number
+from . import limits as L
 
 __all__ = ["Axis", "read_axis", "BACKEND_OPTIONS", "check_backend", "MAX_POINTS"]
 
@@ -21,7 +21,7 @@ BACKEND_OPTIONS = (
     Field("backend", "string", "processes", choices=("serial", "processes", "dask")),
     Field("workers", "int", 0, "nonnegative"),
     Field("scheduler_address", "string", ""),
-    Field("chunk", "int", 32, "positive"),
+    Field("chunk", "int", 32, "positive", maximum=L.MAX_CHUNK),
 )
 
 _AXIS_KEYS = ("parameter", "min", "max", "points", "scale", "values")
@@ -54,10 +54,7 @@ class Axis:
 
 
 def _number(spec, key, source, where):
-    v = spec.get(key)
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise DesignError(f"expected a finite number, found {v!r}", source, f"{where} {key}")
-    return float(v)
+    return number(spec.get(key), f"{where} {key}", source=source)
 
 
 def read_axis(spec, source, where, design, need_points=True):
@@ -67,7 +64,7 @@ def read_axis(spec, source, where, design, need_points=True):
     refused here, naming the study file and the key.
     """
     if not isinstance(spec, dict):
-        raise DesignError(f"expected a table with parameter, min, max and points, found {spec!r}", source, where)
+        raise DesignError(f"expected a table with parameter, min, max and points, found {fmt(spec)}", source, where)
     for k in spec:
         if k not in _AXIS_KEYS:
             raise DesignError(f"unknown key; allowed keys are {', '.join(_AXIS_KEYS)}", source, f"{where} {k}")
@@ -77,9 +74,12 @@ def read_axis(spec, source, where, design, need_points=True):
         raise DesignError(f"expected 'log' or 'linear', found {scale!r}", source, f"{where} scale")
     if "values" in spec:
         vals = spec["values"]
-        if (not isinstance(vals, list) or not vals
-                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in vals)):
-            raise DesignError(f"expected a non-empty list of finite numbers, found {vals!r}", source, f"{where} values")
+        if not isinstance(vals, list) or not vals:
+            raise DesignError(f"expected a non-empty list of finite numbers, found {fmt(vals)}", source,
+                              f"{where} values")
+        if len(vals) > MAX_POINTS:
+            raise DesignError(f"expected at most {MAX_POINTS} values, found {len(vals)}", source, f"{where} values")
+        vals = [number(v, f"{where} values", source=source) for v in vals]
         for k in ("min", "max", "points"):
             if k in spec:
                 raise DesignError("expected either values or min/max/points, found both", source, f"{where} {k}")

@@ -27,7 +27,8 @@ from ..parameters import evaluate_points
 from ..plots import axis_label, new_figure
 from ..requirements import GROUPS, requirement_set
 from .axes import BACKEND_OPTIONS, check_backend, read_axis
-from ..schema import Field
+from ..schema import Field, check_count
+from . import limits as L
 from .report import write_csv
 
 __all__ = ["requirement_selector", "plot_boundary"]
@@ -40,7 +41,7 @@ OPTIONS = (
     Field("search", "table", None),
     Field("requirement", "string", "all"),
     Field("find", "string", "min", choices=("min", "max")),
-    Field("scan_points", "int", 13, "positive"),
+    Field("scan_points", "int", 13, "positive", maximum=L.MAX_SCAN_POINTS, cost=L.DESIGN_EVALUATION),
     Field("rtol", "number", 1e-5, "positive"),
 ) + BACKEND_OPTIONS
 
@@ -81,6 +82,8 @@ def parse(o, design, source, section):
     if not 1e-12 <= o["rtol"] < 0.1:
         raise DesignError(f"expected a relative tolerance from 1e-12 to 0.1, found {o['rtol']!r}", source,
                           f"[{section}] rtol")
+    check_count(len(along.values) * o["scan_points"], L.MAX_DESIGN_EVALUATIONS, f"[{section}] scan_points",
+                source, L.DESIGN_EVALUATION)
     check_backend(o, source, section)
     return {**o, "along": along, "search": search, "selected": selected}
 

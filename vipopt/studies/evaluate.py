@@ -12,6 +12,7 @@ from ..requirements import evaluate
 from ..statespace import frequency_response
 from ..structure import build_model
 from ..schema import Field, require_increasing
+from . import limits as L
 from .report import write_csv, write_json
 
 __all__ = ["requirement_table", "write_transmissibility"]
@@ -22,7 +23,7 @@ HELP = "requirements, modes and transmissibility of one design"
 OPTIONS = (
     Field("freq_min_hz", "number", 1e-2, "positive"),
     Field("freq_max_hz", "number", 1e3, "positive"),
-    Field("points", "int", 1500, "positive"),
+    Field("points", "int", 1500, "positive", maximum=L.MAX_FREQUENCY_POINTS, cost=L.FREQUENCY_POINT),
 )
 
 

@@ -27,6 +27,7 @@ from ..parameters import map_chunks
 from ..plots import axis_label, new_figure
 from ..requirements import GROUPS, requirement_set
 from ..schema import Field
+from . import limits as L
 from .report import requirements_from_json, write_csv
 
 __all__ = ["sample_inputs", "run_montecarlo", "plot_montecarlo"]
@@ -35,14 +36,14 @@ NAME = "montecarlo"
 HELP = "robustness to parameter scatter (probabilities, worst case)"
 
 OPTIONS = (
-    Field("samples", "int", 2000, "positive"),
-    Field("seed", "int", 0, "nonnegative"),
+    Field("samples", "int", 2000, "positive", maximum=L.MAX_DESIGN_EVALUATIONS, cost=L.DESIGN_EVALUATION),
+    Field("seed", "int", 0, "nonnegative", maximum=2 ** 63 - 1),
     Field("array_frequency_rel_sigma", "number", 0.05, "nonnegative"),
     Field("array_damping_rel_sigma", "number", 0.3, "nonnegative"),
     Field("bus_inertia_rel_sigma", "number", 0.05, "nonnegative"),
     Field("strut_stiffness_rel_tol", "number", 0.05, "unit_interval"),
     Field("strut_damping_rel_tol", "number", 0.1, "unit_interval"),
-    Field("chunk", "int", 256, "positive"),
+    Field("chunk", "int", 256, "positive", maximum=L.MAX_CHUNK),
     Field("backend", "string", "processes", choices=("serial", "processes", "dask")),
     Field("workers", "int", 0, "nonnegative"),
     Field("scheduler_address", "string", ""),

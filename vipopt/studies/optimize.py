@@ -26,6 +26,7 @@ from ..optimize import OBJECTIVES, CoDesignProblem
 from ..plots import new_figure
 from ..requirements import evaluate
 from ..schema import Field
+from . import limits as L
 from .report import progress, write_csv
 from .variables import parse_codesign_options
 
@@ -36,11 +37,11 @@ HELP = "constrained co-design with IPOPT (multi-start, exact re-check)"
 
 OPTIONS = (
     Field("objective", "string", "min_isolation_peak", choices=tuple(OBJECTIVES)),
-    Field("starts", "int", 3, "positive"),
-    Field("seed", "int", 0, "nonnegative"),
+    Field("starts", "int", 3, "positive", maximum=L.MAX_STARTS, cost=L.OPTIMIZER_START),
+    Field("seed", "int", 0, "nonnegative", maximum=2 ** 63 - 1),
     Field("min_phase_margin_deg", "number", 0.0, "nonnegative"),
     Field("gain_margin_band_min_hz", "number", 0.6, "positive"),
-    Field("spare_slots", "int", 6, "nonnegative"),
+    Field("spare_slots", "int", 6, "nonnegative", maximum=L.MAX_SPARE_SLOTS),
     Field("variables", "table", None),
 )
 parse = parse_codesign_options

@@ -20,6 +20,7 @@ from ..requirements import evaluate
 from ..statespace import frequency_response
 from ..structure import build_model
 from ..schema import Field, require_increasing
+from . import limits as L
 from .paper import paper_value
 from .evaluate import write_transmissibility
 from .report import progress, write_csv, write_json
@@ -48,7 +49,7 @@ OPTIONS = (
     Field("fig5_array_damping_ratios", "numbers", [0.001, 0.0015, 0.007, 0.02, 0.05], "unit_interval"),
     Field("freq_min_hz", "number", 1e-3, "positive"),
     Field("freq_max_hz", "number", 1e3, "positive"),
-    Field("points", "int", 2500, "positive"),
+    Field("points", "int", 2500, "positive", maximum=L.MAX_FREQUENCY_POINTS, cost=L.FREQUENCY_POINT),
 )
 
 

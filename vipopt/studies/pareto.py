@@ -29,7 +29,8 @@ from ..optimize import OBJECTIVES, CoDesignProblem
 from ..pareto import (EPSILON_QUANTITIES, dominated_count, epsilon_value, finite, gaps_to_front, hypervolume_2d,
                       minimised, natural_units, nondominated, run_nsga2, solve_front)
 from ..plots import axis_label, new_figure
-from ..schema import Field
+from ..schema import Field, check_count
+from . import limits as L
 from .report import write_csv
 from .variables import parse_codesign_options
 
@@ -43,13 +44,14 @@ OPTIONS = (
     Field("epsilon", "string", "min_gain_margin_db", choices=tuple(EPSILON_QUANTITIES)),
     Field("epsilon_sense", "string", "", choices=("min", "max")),
     Field("epsilon_values", "numbers", None),
-    Field("starts", "int", 2, "positive"),
-    Field("seed", "int", 0, "nonnegative"),
+    Field("starts", "int", 2, "positive", maximum=L.MAX_STARTS, cost=L.OPTIMIZER_START),
+    Field("seed", "int", 0, "nonnegative", maximum=2 ** 63 - 1),
     Field("compare_nsga2", "bool", False),
-    Field("nsga2_population", "int", 40, "positive"),
-    Field("nsga2_min_evaluations", "int", 0, "nonnegative"),
+    Field("nsga2_population", "int", 40, "positive", maximum=L.MAX_POPULATION, cost=L.DESIGN_EVALUATION),
+    Field("nsga2_min_evaluations", "int", 0, "nonnegative", maximum=L.MAX_DESIGN_EVALUATIONS,
+          cost=L.DESIGN_EVALUATION),
     Field("gain_margin_band_min_hz", "number", 0.6, "positive"),
-    Field("spare_slots", "int", 6, "positive"),
+    Field("spare_slots", "int", 6, "positive", maximum=L.MAX_SPARE_SLOTS),
     Field("variables", "table", None),
 )
 
@@ -84,6 +86,8 @@ def parse(o, design, source, section):
     vals = o["epsilon_values"]
     if vals is None:
         raise DesignError("expected a list of epsilon levels, found none", source, f"[{section}] epsilon_values")
+    check_count(len(vals) * o["starts"], L.MAX_STARTS, f"[{section}] epsilon_values and starts", source,
+                L.OPTIMIZER_START)
     if len(vals) < 2 or len(set(vals)) != len(vals):
         raise DesignError(f"expected at least 2 distinct levels, found {vals!r}", source, f"[{section}] epsilon_values")
     if kind == "variable":

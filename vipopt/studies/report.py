@@ -121,10 +121,11 @@ def read_run_info(folder):
     path = Path(folder) / "run.json"
     if not path.exists():
         raise DesignError("expected a results folder written by 'vipopt run', found no run.json", folder)
+    text = read_text_file(path, "run.json")
     try:
-        data = json.loads(read_text_file(path, "run.json"))
-    except json.JSONDecodeError as exc:
-        raise DesignError(f"not valid JSON ({exc})", path) from None
+        data = json.loads(text)
+    except ValueError as exc:  # JSONDecodeError, or an integer of more than 4300 digits
+        raise DesignError(f"not valid JSON ({str(exc).splitlines()[0][:120]})", path) from None
     except RecursionError:
         raise DesignError("not valid JSON (nested too deeply)", path) from None
     if not isinstance(data, dict):

@@ -31,7 +31,8 @@ from ..plots import new_figure
 from ..simulate import MOUNTINGS, check_steps, harmonic_rate_response, simulate
 from ..statespace import frequency_response
 from ..structure import build_model
-from ..schema import Field
+from ..schema import Field, check_count
+from . import limits as L
 from .paper import paper_value
 from .report import write_csv
 
@@ -49,8 +50,8 @@ OPTIONS = (
     Field("history_step_s", "number", 0.05, "positive"),
     Field("fine_window_s", "number", 0.1, "positive"),
     Field("mountings", "strings", ["rigid", "vip"], choices=MOUNTINGS),
-    Field("phase_samples", "int", 2000, "nonnegative"),
-    Field("seed", "int", 0, "nonnegative"),
+    Field("phase_samples", "int", 2000, "nonnegative", maximum=L.MAX_PHASE_SAMPLES, cost=L.PHASE_SAMPLE),
+    Field("seed", "int", 0, "nonnegative", maximum=2 ** 63 - 1),
 )
 
 
@@ -61,6 +62,8 @@ def parse(o, design, source, section):
                           f"[{section}] initial_attitude_deg")
     if len(set(o["mountings"])) != len(o["mountings"]):
         raise DesignError(f"expected each mounting once, found {o['mountings']!r}", source, f"[{section}] mountings")
+    check_count(o["duration_s"] / o["step_s"] * len(o["mountings"]), L.MAX_SIMULATION_STEPS,
+                f"[{section}] duration_s / step_s, times the mountings", source, L.SIMULATION_STEP)
     check_steps(design, o["duration_s"], o["step_s"], o["control_step_s"], o["jitter_window_s"],
                  source, section)
     if o["history_step_s"] > o["duration_s"]:

@@ -29,7 +29,7 @@ import numpy as np
 from . import KINDS
 from ..design_io import load_design
 from ..errors import DesignError
-from ..schema import read_table, read_toml_file
+from ..schema import path_text, read_table, read_toml_file
 from .report import git_commit, package_version, results_directory, write_json
 
 __all__ = ["Study", "load_study", "run_study"]
@@ -94,9 +94,7 @@ def load_study(path):
     if not isinstance(kind, str) or kind not in KINDS:
         raise DesignError(f"expected a study kind from {', '.join(sorted(KINDS))}, found {_fmt(kind)}",
                           src, "[study] kind")
-    if not isinstance(head.get("design"), str):
-        raise DesignError(f"expected the path of a design file, found {_fmt(head.get('design'))}",
-                          src, "[study] design")
+    path_text(head.get("design"), "[study] design", src, "the path of a design file")
     name = head.get("name", path.stem)
     if not isinstance(name, str) or not _FOLDER_NAME.fullmatch(name):
         raise DesignError(f"expected a plain folder name (letters, digits, '.', '_', '-'; at most 100 characters; "
