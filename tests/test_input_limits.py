@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import vipopt
@@ -149,3 +150,22 @@ def test_values_near_the_float_limit_are_refused_without_warnings(folder, old, n
     assert old in text
     (folder / "design.toml").write_text(text.replace(old, new, 1))
     _one_line_exit_2(*_vipopt("check", folder / "design.toml"), "expected numbers of magnitude at most 1e+15")
+
+
+def test_plot_warns_about_nan_or_inf_cells_the_run_did_not_write(folder, capsys):
+    """A hand-edited CSV with NaN or inf cells was redrawn without a word."""
+    import pandas as pd
+
+    (folder / "chosen.toml").write_text((ROOT / "studies" / "chosen_design.toml").read_text())
+    study = _study(folder, "sweep", 'backend = "serial"\nx = ' + SWEEP_AXIS.format(4), "chosen.toml")
+    assert _run_in_process(capsys, "run", study, "--results-dir", folder / "r")[0] == 0
+    out = folder / "r" / "n"
+    assert _run_in_process(capsys, "plot", out) == (0, "")  # as written: no warning
+    table = pd.read_csv(out / "sweep.csv")
+    table.loc[1, "isolation_x"] = float("nan")
+    table.loc[2, "isolation_y"] = float("inf")
+    table.to_csv(out / "sweep.csv", index=False)
+    code, err = _run_in_process(capsys, "plot", out)
+    assert code == 0
+    assert err.count("\n") == 1 and err.startswith("vipopt: warning: ") and "sweep.csv: " in err
+    assert f"{int((~np.isfinite(table.select_dtypes('number').to_numpy(float))).sum())} cells are NaN or infinite" in err

@@ -148,7 +148,7 @@ def _cmd_plot(args):
     from pathlib import Path
 
     from .studies import KINDS
-    from .studies.report import read_run_info
+    from .studies.report import nonfinite_cells, read_run_info
 
     jobs = []
     for folder in args.results:
@@ -161,6 +161,12 @@ def _cmd_plot(args):
                               f"found {run.get('kind')!r}", out / "run.json", "kind")
         jobs.append((out, kind, run))
     for out, kind, run in jobs:
+        recorded = run.get("nonfinite_cells") if isinstance(run.get("nonfinite_cells"), dict) else {}
+        for name, count in nonfinite_cells(out).items():
+            if count > (recorded.get(name) if isinstance(recorded.get(name), int) else 0):
+                was = f"the run wrote {recorded[name]}" if name in recorded else "the run recorded none"
+                print(f"vipopt: warning: {out / name}: {count} cells are NaN or infinite ({was}; edited by hand?); "
+                      "they are left out of the figures", file=sys.stderr)
         try:
             files = kind.plot(out, run)
         except (KeyError, ValueError, TypeError, IndexError, OSError) as exc:  # CSV or run.json edited by hand

@@ -22,7 +22,8 @@ from ..design import Requirements
 from ..errors import DesignError
 from ..schema import read_text_file
 
-__all__ = ["results_directory", "write_csv", "write_json", "jsonable", "progress", "git_commit", "package_version", "requirements_from_json", "read_run_info"]
+__all__ = ["results_directory", "write_csv", "write_json", "jsonable", "progress", "git_commit", "package_version", "requirements_from_json", "read_run_info",
+           "nonfinite_cells"]
 
 
 @contextmanager
@@ -131,3 +132,27 @@ def read_run_info(folder):
     if not isinstance(data, dict):
         raise DesignError("expected a JSON object", path)
     return data
+
+
+def nonfinite_cells(folder):
+    """Number of NaN and infinite numeric cells of each CSV file of a results folder.
+
+    A run records these counts in run.json (``nonfinite_cells``); ``vipopt plot`` compares them
+    with the files it redraws, to warn about cells edited by hand.
+
+    Returns
+    -------
+    dict
+        File name to count.
+    """
+    import pandas as pd
+
+    out = {}
+    for path in sorted(Path(folder).glob("*.csv")):
+        try:
+            values = pd.read_csv(path).select_dtypes("number").to_numpy(float)
+        except (ValueError, OSError, pd.errors.ParserError):
+            continue  # an unreadable file is reported by the redraw itself
+        out[path.name] = int((~np.isfinite(values)).sum())
+    return out
+

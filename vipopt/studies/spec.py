@@ -30,7 +30,7 @@ from . import KINDS
 from ..design_io import load_design
 from ..errors import DesignError
 from ..schema import path_text, read_table, read_toml_file
-from .report import git_commit, package_version, results_directory, write_json
+from .report import git_commit, nonfinite_cells, package_version, results_directory, write_json
 
 __all__ = ["Study", "load_study", "run_study"]
 
@@ -143,6 +143,7 @@ def run_study(study, results_root="results", quiet=False):
             "numpy": np.__version__,
         }
         run.update(info)
+        run["nonfinite_cells"] = nonfinite_cells(out)
         write_json(run, out / "run.json")
     _close_figures()
     return Path(results_root) / study.name
