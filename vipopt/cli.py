@@ -203,6 +203,9 @@ def main(argv=None):
         return 2
     try:
         return COMMANDS[args.command][1](args)
+    except KeyboardInterrupt:  # Ctrl-C: the previous results stay; 128 + SIGINT, as a shell reports it
+        print("vipopt: interrupted", file=sys.stderr)
+        return 130
     except DesignError as exc:
         print(f"vipopt: error: {exc}", file=sys.stderr)
         return 2

@@ -31,7 +31,10 @@ last point: an exchange method. A design that still fails is reported infeasible
 from __future__ import annotations
 
 import math
+import signal
+import threading
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -347,6 +350,65 @@ def _backoff(bound, direction):
     return bound + direction * BACKOFF * abs(bound)
 
 
+class _StopRequest(ca.Callback):
+    """IPOPT's iteration callback: asks IPOPT to stop (``User_Requested_Stop``) once ``requested``.
+
+    CasADi turns a SIGINT during a solve into a failed function evaluation, which IPOPT recovers
+    from, so a Ctrl-C was lost and the solve ran on. :func:`_interruptible` records the SIGINT
+    here instead and raises it after the solver returns.
+    """
+
+    def __init__(self, nx, ng, np_):
+        ca.Callback.__init__(self)
+        self.requested = False
+        self._sizes = {"x": nx, "f": 1, "g": ng, "lam_x": nx, "lam_g": ng, "lam_p": np_}
+        self.construct("stop_request", {})
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "stop"
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self._sizes[ca.nlpsol_out(i)], 1)
+
+    def eval(self, arg):
+        return [1.0 if self.requested else 0.0]
+
+
+@contextmanager
+def _interruptible(stop):
+    """Within the block a SIGINT sets ``stop.requested``; on leaving, a recorded SIGINT goes to
+    the previous handler (the default one raises KeyboardInterrupt, also over an exception).
+
+    Only in the main thread and when a Python handler is installed (not when SIGINT is ignored).
+    """
+    previous = signal.getsignal(signal.SIGINT)
+    if not callable(previous) or threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    stop.requested = False
+
+    def record(signum, frame):
+        stop.requested = True
+
+    signal.signal(signal.SIGINT, record)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        if stop.requested:
+            stop.requested = False
+            previous(signal.SIGINT, None)
+
+
 def _is_active(r, rtol=1e-3):
     """A requirement is active when its value sits within rtol of the bound that binds."""
     if not math.isfinite(r.slack):
@@ -615,6 +677,8 @@ class CoDesignProblem:
                 "ipopt.tol": 1e-8, "ipopt.acceptable_tol": 1e-6, "ipopt.constr_viol_tol": 1e-9,
                 "ipopt.bound_relax_factor": 0.0}
         opts.update(ipopt_options)
+        self._stop = _StopRequest(x_all.shape[0], g.shape[0], p.shape[0])
+        opts["iteration_callback"] = self._stop
         t0 = time.perf_counter()
         self.solver = ca.nlpsol("codesign", "ipopt", {"x": x_all, "f": J, "g": g, "p": p}, opts)
         self.build_time_s = time.perf_counter() - t0
@@ -742,8 +806,9 @@ class CoDesignProblem:
         while True:
             lbg, ubg = self._bounds_for(active)
             try:
-                sol = self.solver(x0=x, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
-                stats = self.solver.stats()
+                with _interruptible(self._stop):  # Ctrl-C stops IPOPT and raises KeyboardInterrupt
+                    sol = self.solver(x0=x, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+                    stats = self.solver.stats()
             except RuntimeError as exc:  # evaluation errors inside IPOPT
                 status, success, message = "solver_error", False, str(exc).splitlines()[0]
                 break
