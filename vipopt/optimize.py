@@ -31,10 +31,7 @@ last point: an exchange method. A design that still fails is reported infeasible
 from __future__ import annotations
 
 import math
-import signal
-import threading
 import time
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -44,6 +41,7 @@ from .design import AXES, DIRECTIONS
 from .layout import BUS_ROTATION, TORQUE
 from .margins import pid_gains
 from .requirements import evaluate, group, requirement_set, slack
+from .sigint import deferred_sigint
 from .structure import assemble, parametric_structure, rigid_rotation_gain
 
 __all__ = ["DesignVariable", "CoDesignProblem", "OptimizationResult", "Objective", "OBJECTIVES", "VARIABLES",
@@ -383,30 +381,15 @@ class _StopRequest(ca.Callback):
         return [1.0 if self.requested else 0.0]
 
 
-@contextmanager
 def _interruptible(stop):
-    """Within the block a SIGINT sets ``stop.requested``; on leaving, a recorded SIGINT goes to
-    the previous handler (the default one raises KeyboardInterrupt, also over an exception).
-
-    Only in the main thread and when a Python handler is installed (not when SIGINT is ignored).
-    """
-    previous = signal.getsignal(signal.SIGINT)
-    if not callable(previous) or threading.current_thread() is not threading.main_thread():
-        yield
-        return
+    """Within the block a SIGINT sets ``stop.requested`` (IPOPT stops at its next iteration); on
+    leaving, it raises KeyboardInterrupt (:func:`vipopt.sigint.deferred_sigint`)."""
     stop.requested = False
 
-    def record(signum, frame):
+    def request():
         stop.requested = True
 
-    signal.signal(signal.SIGINT, record)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
-        if stop.requested:
-            stop.requested = False
-            previous(signal.SIGINT, None)
+    return deferred_sigint(request)
 
 
 def _is_active(r, rtol=1e-3):

@@ -1,18 +1,22 @@
-"""Writing results: one directory per study, replaced atomically.
+"""Writing results: one directory per study, replaced as a whole.
 
 A run writes into a temporary sibling directory; only when every file is written is the old
-``results/<study>/`` swapped out, so a failed run leaves the previous results intact.
+``results/<study>/`` swapped out, under a lock, so a failed or interrupted run leaves the
+previous results intact and runs finishing together do not collide.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import fcntl
 import json
 import math
 import os
+import re
+import secrets
 import shutil
+import socket
 import subprocess
-import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -21,30 +25,141 @@ import numpy as np
 from ..design import Requirements
 from ..errors import DesignError
 from ..schema import read_text_file
+from ..sigint import deferred_sigint
 
 __all__ = ["results_directory", "write_csv", "write_json", "jsonable", "progress", "git_commit", "package_version", "requirements_from_json", "read_run_info"]
 
 
+#: Temporary siblings of ``root/<name>``: ``.<name>~tmp.<host>.<pid>.<random>`` while a run
+#: writes, ``.<name>~old.<host>.<pid>.<random>`` for the previous results during the swap. Study
+#: names cannot hold '~', so a name's siblings are never another study's.
+_SIBLING = r"\.{name}~(tmp|old)\.([A-Za-z0-9-]*)\.(\d+)\.\w+"
+
+
+def _host():
+    """This machine's name as it goes into a sibling's name."""
+    return re.sub(r"[^A-Za-z0-9-]", "", socket.gethostname().split(".")[0])[:63]
+
+
+def _alive(pid):
+    """Whether a process with this pid runs on this machine."""
+    try:
+        os.kill(pid, 0)
+    except (ProcessLookupError, OverflowError):
+        return False
+    except PermissionError:  # another user's
+        return True
+    return True
+
+
+def _remove_stale(root, name):
+    """Remove the siblings of ``root/name`` left by runs of this machine that no longer run.
+
+    A previous-results folder left by a run killed between its two renames goes back to
+    ``root/name`` if that is missing. Siblings of other machines (a shared folder) are kept.
+    """
+    pattern = re.compile(_SIBLING.format(name=re.escape(name)))
+    host, final = _host(), root / name
+    for entry in sorted(root.iterdir()):
+        m = pattern.fullmatch(entry.name)
+        if m is None or m.group(2) != host or int(m.group(3)) == os.getpid() or _alive(int(m.group(3))):
+            continue
+        if m.group(1) == "old" and not final.exists():
+            try:
+                entry.rename(final)
+                continue
+            except OSError:
+                pass
+        shutil.rmtree(entry, ignore_errors=True)
+
+
+def _sibling(root, name, kind):
+    return root / f".{name}~{kind}.{_host()}.{os.getpid()}.{secrets.token_hex(4)}"
+
+
+@contextmanager
+def _locked(root):
+    """An exclusive ``flock`` on the folder ``root`` (on a lock file there where a folder cannot
+    be locked, as on NFS); a SIGINT waits until it is released."""
+    with deferred_sigint():
+        fd = os.open(root, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+        try:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX)
+            except OSError:
+                os.close(fd)
+                fd = os.open(root / ".vipopt.lock", os.O_RDWR | os.O_CREAT, 0o644)
+                fcntl.flock(fd, fcntl.LOCK_EX)
+            yield
+        finally:
+            os.close(fd)  # releases the lock
+
+
+def _make_root(root):
+    """Create ``root`` and its missing parents; the folders created, deepest first."""
+    created, p = [], root.absolute()
+    while not p.exists() and p != p.parent:
+        created.append(p)
+        p = p.parent
+    root.mkdir(parents=True, exist_ok=True)
+    return created
+
+
 @contextmanager
 def results_directory(root, name):
-    """Yield a fresh temporary directory that replaces ``root/name`` on success."""
-    root = Path(root)
-    root.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{name}-", dir=root))
-    tmp.chmod(0o755)  # mkdtemp makes it private; results are for everyone to read
+    """Yield a fresh temporary directory that replaces ``root/name`` on success.
+
+    On any exception (KeyboardInterrupt too) the temporary directory is removed, ``root/name``
+    is left as it was and folders created for ``root`` are removed again if empty. Temporary
+    directories of killed runs of ``name`` are removed first. The swap holds a lock on ``root``,
+    so runs finishing together replace ``root/name`` one after the other (the last one wins)
+    and ``root/name`` is always one complete run.
+    """
+    root, created, tmp, final = Path(root), [], None, Path(root) / name
     try:
+        for attempt in range(3):
+            created += [p for p in _make_root(root) if p not in created]
+            try:
+                with _locked(root):
+                    _remove_stale(root, name)
+                    tmp = _sibling(root, name, "tmp")
+                    tmp.mkdir()
+                break
+            except FileNotFoundError:  # a failing run removed the root it had made
+                if attempt == 2:
+                    raise
+        tmp.chmod(0o755)  # results are for everyone to read, whatever the umask
         yield tmp
+        old, swapped = None, False
+        try:
+            with _locked(root):
+                if final.exists():
+                    old = _sibling(root, name, "old")
+                    final.rename(old)
+                try:
+                    tmp.rename(final)
+                    swapped = True
+                except BaseException:
+                    if old is not None:
+                        old.rename(final)
+                    raise
+        finally:
+            if swapped and old is not None:
+                shutil.rmtree(old, ignore_errors=True)
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)  # gone already after the swap
+        _remove_empty(created)
         raise
-    final = root / name
-    old = None
-    if final.exists():
-        old = root / f".{name}-old-{os.getpid()}"
-        final.rename(old)
-    tmp.rename(final)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
+
+
+def _remove_empty(folders):
+    """Remove these folders, deepest first, while they are empty."""
+    for p in folders:
+        try:
+            p.rmdir()
+        except OSError:
+            break
 
 
 def progress(iterable, quiet, desc, total=None):
