@@ -44,7 +44,7 @@ def ode_comparison(design, duration_s):
     from scipy.integrate import solve_ivp
 
     from vipopt.cmg import imbalance_phasors
-    from vipopt.simulate import linear_plant
+    from vipopt.simulation import linear_plant
     from vipopt.structure import first_order
 
     plant = linear_plant(design, "vip")
@@ -90,7 +90,7 @@ def ode_comparison(design, duration_s):
 
 def main(argv=None):
     from vipopt.design_io import load_design
-    from vipopt.simulate import simulate
+    from vipopt.simulation import simulate
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--duration", type=float, default=100.0)

@@ -290,3 +290,26 @@ except KeyboardInterrupt:
     assert out.stdout == "KeyboardInterrupt\n", out.stdout + out.stderr
     assert [p.name for p in tmp_path.iterdir()] == ["s"]
     assert (tmp_path / "s" / "run.json").read_text() == "new"
+
+
+@pytest.mark.parametrize("delay_s", [0.15, 0.3, 0.6])
+def test_ctrl_c_while_starting_is_one_line(tmp_path, delay_s):
+    """vipopt/__init__ imported every module before main() ran (0.8 to 2.5 s), so an early Ctrl-C was a
+    traceback; the package now imports on first use and the command line starts in tens of ms."""
+    study = tmp_path / "s.toml"
+    study.write_text(f'[study]\nkind = "evaluate"\ndesign = "{ROOT / "studies" / "paper_design.toml"}"\n')
+    proc = _start(study, tmp_path / "r")
+    time.sleep(delay_s)
+    code, _out, err, _wait = _interrupt(proc)
+    if code == 0:  # finished before the signal: nothing to check
+        return
+    assert code == 130 and err == "vipopt: interrupted\n", (code, err)
+    assert not (tmp_path / "r").exists()
+
+
+def test_importing_vipopt_loads_no_numerical_library():
+    code = ("import sys, vipopt, vipopt.cli; bad = [m for m in ('numpy', 'scipy', 'casadi', 'cvxpy', 'pandas') "
+            "if m in sys.modules]; print(bad); assert not bad; vipopt.simulate; vipopt.studies.simulate; "
+            "assert callable(vipopt.simulate)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stdout + r.stderr

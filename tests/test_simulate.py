@@ -9,7 +9,7 @@ from numpy.testing import assert_allclose
 from vipopt.cmg import imbalance_phasors
 from vipopt.design import paper_design
 from vipopt.errors import DesignError
-from vipopt.simulate import (euler_deg_from_quaternion, harmonic_rate_response, linear_plant,
+from vipopt.simulation import (euler_deg_from_quaternion, harmonic_rate_response, linear_plant,
                              quaternion_from_euler_deg, simulate)
 from vipopt.structure import build_model, first_order
 
@@ -19,7 +19,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def _independent_rate_phasors(design, M, C, K, U, bus, delta, controller):
     """Bus-rate phasors at each harmonic from the first-order form (Eq. 13), PID closed by hand.
 
-    Independent of vipopt.simulate: state [x, x', int theta_b], (i w I - A_cl) X = B_cl D.
+    Independent of vipopt.simulation: state [x, x', int theta_b], (i w I - A_cl) X = B_cl D.
     """
     cl = design.cmg
     ctrl = design.controller
@@ -235,7 +235,7 @@ def test_exact_discretisation_equals_an_adaptive_solve_of_the_same_inputs():
 
     from vipopt.cmg import PhasorPattern
     from vipopt.design import paper_design
-    from vipopt.simulate import linear_plant, simulate
+    from vipopt.simulation import linear_plant, simulate
     from vipopt.structure import first_order
 
     d = paper_design()
@@ -261,7 +261,7 @@ def test_a_run_that_starts_on_target_settles_and_a_static_only_imbalance_runs(tm
     from vipopt.cli import main
     from vipopt.design import paper_design
     from vipopt.design_io import design_to_toml
-    from vipopt.simulate import simulate
+    from vipopt.simulation import simulate
 
     d = paper_design()
     assert simulate(d, 0.5, mounting="vip", initial_attitude_deg=(0.0, 0.0, 0.0)).success

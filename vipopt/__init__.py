@@ -18,7 +18,7 @@ satellite with flexible solar arrays (Eqs. 7-14). Typical use::
 The layers: the model (:mod:`~vipopt.design`, :mod:`~vipopt.structure`, :mod:`~vipopt.statespace`,
 ...), the analyses (:mod:`~vipopt.analysis`, :mod:`~vipopt.margins`, :mod:`~vipopt.requirements`,
 :mod:`~vipopt.certify`), the engines over many designs (:mod:`~vipopt.batch`,
-:mod:`~vipopt.parameters`, :mod:`~vipopt.optimize`, :mod:`~vipopt.pareto`, :mod:`~vipopt.simulate`)
+:mod:`~vipopt.parameters`, :mod:`~vipopt.optimize`, :mod:`~vipopt.pareto`, :mod:`~vipopt.simulation`)
 and the study kinds (:mod:`vipopt.studies`).
 """
 
@@ -29,21 +29,44 @@ try:
 except _NotInstalled:  # an uninstalled source tree
     __version__ = "unknown"
 
-from .analysis import corner_frequencies, isolation_peaks, modal_frequencies, torque_deviations
-from .batch import BatchInputs, BatchResult, evaluate_batch
-from .certify import Certificate, certify_design
-from .design import (AXES, DIRECTIONS, Bus, CmgCluster, Controller, Design, Payload, Requirements, SolarArray,
-                     Struts, paper_design)
-from .design_io import design_to_toml, load_design
-from .errors import DesignError, VipoptError
-from .margins import AttitudeLoop, AxisMargins, stability_margins
-from .optimize import OBJECTIVES, VARIABLES, CoDesignProblem, DesignVariable, OptimizationResult
-from .parameters import apply_parameters, evaluate_points, parameter_names
-from .requirements import GROUPS, Evaluation, Requirement, RequirementResult, evaluate, requirement_set
-from .simulate import SimulationResult, simulate
-from .statespace import frequency_response
-from .structure import StructuralModel, build_model
-from .studies.spec import Study, load_study, run_study
+#: Where each public name is defined; a name is imported on first use (PEP 562), so that
+#: ``import vipopt`` and the command line start fast and a Ctrl-C while starting is caught.
+_PUBLIC = {
+    "corner_frequencies": "analysis", "isolation_peaks": "analysis", "modal_frequencies": "analysis",
+    "torque_deviations": "analysis", "BatchInputs": "batch", "BatchResult": "batch", "evaluate_batch": "batch",
+    "Certificate": "certify", "certify_design": "certify", "AXES": "design", "DIRECTIONS": "design",
+    "Bus": "design", "CmgCluster": "design", "Controller": "design", "Design": "design", "Payload": "design",
+    "Requirements": "design", "SolarArray": "design", "Struts": "design", "paper_design": "design",
+    "design_to_toml": "design_io", "load_design": "design_io", "DesignError": "errors", "VipoptError": "errors",
+    "AttitudeLoop": "margins", "AxisMargins": "margins", "stability_margins": "margins", "OBJECTIVES": "optimize",
+    "VARIABLES": "optimize", "CoDesignProblem": "optimize", "DesignVariable": "optimize",
+    "OptimizationResult": "optimize", "apply_parameters": "parameters", "evaluate_points": "parameters",
+    "parameter_names": "parameters", "GROUPS": "requirements", "Evaluation": "requirements",
+    "Requirement": "requirements", "RequirementResult": "requirements", "evaluate": "requirements",
+    "requirement_set": "requirements", "SimulationResult": "simulation", "simulate": "simulation",
+    "frequency_response": "statespace", "StructuralModel": "structure", "build_model": "structure",
+    "Study": "studies.spec", "load_study": "studies.spec", "run_study": "studies.spec",
+}
+
+
+def __getattr__(name):
+    import importlib
+
+    if name in _PUBLIC:
+        value = getattr(importlib.import_module(f".{_PUBLIC[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    try:
+        return importlib.import_module(f".{name}", __name__)  # a submodule: vipopt.studies
+    except ModuleNotFoundError as exc:
+        if exc.name != f"{__name__}.{name}":
+            raise
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_PUBLIC))
+
 
 __all__ = [
     "AXES", "DIRECTIONS", "Bus", "CmgCluster", "Controller", "Design", "Payload", "Requirements", "SolarArray",

@@ -14,7 +14,6 @@ import os
 import sys
 
 from .errors import DesignError
-from .schema import path_text
 
 __all__ = ["main"]
 
@@ -43,6 +42,7 @@ def _setup_run(p):
 def _cmd_run(args):
     from pathlib import Path
 
+    from .schema import path_text
     from .studies.spec import load_study, run_study
 
     path_text(args.results_dir, "--results-dir", what="a folder path")
@@ -148,6 +148,7 @@ def _cmd_plot(args):
     from pathlib import Path
 
     from .studies import KINDS
+    from .schema import path_text
     from .studies.report import nonfinite_cells, read_run_info
 
     jobs = []
@@ -202,6 +203,12 @@ def build_parser():
     return parser
 
 
+def _linalg_error():
+    """numpy's LinAlgError once numpy is loaded (a failure before that cannot be one)."""
+    numpy = sys.modules.get("numpy")
+    return numpy.linalg.LinAlgError if numpy is not None else ArithmeticError
+
+
 def main(argv=None):
     """Entry point; returns the exit code."""
     parser = build_parser()
@@ -217,7 +224,7 @@ def main(argv=None):
     except DesignError as exc:
         print(f"vipopt: error: {exc}", file=sys.stderr)
         return 2
-    except (ArithmeticError, __import__("numpy").linalg.LinAlgError) as exc:
+    except (ArithmeticError, _linalg_error()) as exc:
         print(f"vipopt: numerical failure: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 1
     except Exception as exc:  # a bug: one line for the user, the traceback on request

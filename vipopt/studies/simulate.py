@@ -1,7 +1,7 @@
 """Study kind ``simulate``: the time-domain prediction of Sect. 4 (Figs. 7-8).
 
 Simulates the attitude stabilisation from the initial attitude twice, with the payload on the
-VIP and rigidly mounted (:func:`vipopt.simulate.simulate`), and writes into results/<name>/:
+VIP and rigidly mounted (:func:`vipopt.simulation.simulate`), and writes into results/<name>/:
 
 - ``fig7_rate_without_vip.png``, ``fig8_rate_with_vip.png``: bus attitude-rate histories, with a
   zoom on the steady-state jitter; ``attitude_angles.png``, ``gimbal_angles.png``;
@@ -28,7 +28,7 @@ import pandas as pd
 
 from ..errors import DesignError
 from ..plots import new_figure
-from ..simulate import MOUNTINGS, check_steps, harmonic_rate_response, simulate
+from ..simulation import MOUNTINGS, check_steps, harmonic_rate_response, simulate
 from ..statespace import frequency_response
 from ..structure import build_model
 from ..schema import Field, check_count
@@ -326,7 +326,7 @@ def _summary(study, results, jitter, jit, comparison, scaling):
     loop_gain = (float(np.max(d.controller.derivative_gain_n_m_s_per_rad))
                  / (float(np.min(np.diag(d.bus.inertia_kg_m2))) * c.rotor_speed_rad_s))
     lines += ["", "The frequency-domain columns solve (-w^2 M + iwC + K [+ PID]) x = U D at each harmonic for the "
-              "gimbal angles where the run ended (`vipopt.simulate.harmonic_rate_response`); the relative error is "
+              "gimbal angles where the run ended (`vipopt.simulation.harmonic_rate_response`); the relative error is "
               "that of the complex amplitude, phase included. The simulation's PID is sampled (zero-order "
               "hold, rate from the angle increment over a control step), and at the rotor frequency, the "
               "controller's Nyquist frequency at the default 5 ms step, its effect differs in phase from "
