@@ -220,6 +220,12 @@ def _evaluate_chunk(base, names, source, points):
     return pd.concat(frames).sort_values("point").drop(columns="point").reset_index(drop=True)
 
 
+def _ignore_sigint():
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def map_chunks(function, chunks, backend="processes", workers=0, scheduler_address="", quiet=True, desc=""):
     """Apply ``function`` to every chunk on a backend and return the results in order.
 
@@ -245,8 +251,15 @@ def map_chunks(function, chunks, backend="processes", workers=0, scheduler_addre
     if backend == "processes" and n_workers > 1:
         from concurrent.futures import ProcessPoolExecutor
 
-        with ProcessPoolExecutor(max_workers=n_workers) as pool:
+        # the workers ignore Ctrl-C (the terminal sends it to them too); the parent stops them
+        pool = ProcessPoolExecutor(max_workers=n_workers, initializer=_ignore_sigint)
+        try:
             return list(tqdm(pool.map(function, chunks), total=len(chunks), desc=desc, disable=quiet, leave=False))
+        except BaseException:
+            pool.shutdown(wait=True, cancel_futures=True)  # not the chunks still queued
+            raise
+        finally:
+            pool.shutdown(wait=True)
     if backend == "dask":
         try:
             from dask.distributed import Client, as_completed
