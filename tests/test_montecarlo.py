@@ -49,3 +49,81 @@ def test_montecarlo_study_writes_probabilities(tmp_path):
     assert not prob.isna().any().any()
     samples = pd.read_csv(tmp_path / "r" / "mc" / "samples.csv")
     assert len(samples) == 24 and "array_damping_ratio" in samples
+
+
+# ------------------------------------------------------------------------------------------------
+# Wilson score intervals of the probabilities (issue 13)
+# ------------------------------------------------------------------------------------------------
+
+Z95 = 1.959963984540054  # the 97.5 % standard normal quantile
+
+
+@pytest.mark.parametrize("k, n", [(0, 1), (1, 1), (0, 10), (10, 10), (3, 7), (77, 4000), (3999, 4000), (2000, 4000)])
+def test_wilson_interval_matches_scipy(k, n):
+    from vipopt.studies.montecarlo import wilson_interval
+
+    stats = pytest.importorskip("scipy.stats")
+    ci = stats.binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+    lo, hi = wilson_interval(k, n)
+    assert lo == pytest.approx(float(ci.low), rel=1e-12, abs=1e-15)
+    assert hi == pytest.approx(float(ci.high), rel=1e-12, abs=1e-15)
+
+
+def test_wilson_interval_closed_form_at_the_ends():
+    """k = 0 gives [0, z^2/(n + z^2)], k = n gives [n/(n + z^2), 1]: neither collapses to a point."""
+    from vipopt.studies.montecarlo import wilson_interval
+
+    for n in (1, 24, 4000):
+        lo, hi = wilson_interval(0, n)
+        assert lo == 0.0 and hi == pytest.approx(Z95 ** 2 / (n + Z95 ** 2), rel=1e-13) and hi > 0
+        lo, hi = wilson_interval(n, n)
+        assert hi == 1.0 and lo == pytest.approx(n / (n + Z95 ** 2), rel=1e-13) and lo < 1
+    # a hand computation for k = 3, n = 7: centre (3/7 + z^2/14)/(1 + z^2/7)
+    p, n, z2 = 3 / 7, 7, Z95 ** 2
+    centre = (p + z2 / (2 * n)) / (1 + z2 / n)
+    half = Z95 / (1 + z2 / n) * np.sqrt(p * (1 - p) / n + z2 / (4 * n * n))
+    assert wilson_interval(3, 7) == pytest.approx((centre - half, centre + half), rel=1e-14)
+    lo, hi = wilson_interval(np.array([0, 3, 7]), 7)  # arrays too
+    assert lo[1] < p < hi[1] and lo[0] == 0 and hi[2] == 1
+
+
+def test_wilson_interval_refuses_impossible_counts():
+    from vipopt.studies.montecarlo import wilson_interval
+
+    for k, n in [(-1, 5), (6, 5), (0, 0)]:
+        with pytest.raises(ValueError):
+            wilson_interval(k, n)
+
+
+def test_montecarlo_study_writes_intervals(tmp_path):
+    """probabilities.csv carries the interval of every probability, around it and inside [0, 1];
+    summary.md prints it and run.json has the interval of 'all met'."""
+    import json
+    from pathlib import Path
+
+    from vipopt.cli import main
+    from vipopt.studies.montecarlo import wilson_interval
+
+    root = Path(__file__).resolve().parents[1]
+    (tmp_path / "design.toml").write_text((root / "studies" / "paper_design.toml").read_text())
+    p = tmp_path / "mc.toml"
+    p.write_text('[study]\nkind = "montecarlo"\ndesign = "design.toml"\n\n[montecarlo]\nsamples = 30\nbackend = "serial"\n')
+    assert main(["run", str(p), "--results-dir", str(tmp_path / "r"), "--quiet"]) == 0
+    out = tmp_path / "r" / "mc"
+    prob = pd.read_csv(out / "probabilities.csv")
+    samples = pd.read_csv(out / "samples.csv")
+    assert list(prob.columns[2:5]) == ["probability_met", "probability_met_ci_low", "probability_met_ci_high"]
+    for _, r in prob.iterrows():
+        k = int(samples[f"pass_{r.requirement}"].sum())
+        assert (r.probability_met_ci_low, r.probability_met_ci_high) == pytest.approx(wilson_interval(k, 30), rel=1e-9)
+        assert 0 <= r.probability_met_ci_low <= r.probability_met <= r.probability_met_ci_high <= 1
+        assert r.probability_met_ci_high - r.probability_met_ci_low > 0.05  # 30 samples: never a point
+    summary = (out / "summary.md").read_text()
+    assert "95 % interval" in summary and "Wilson 1927" in summary
+    row = next(line for line in summary.splitlines() if line.startswith("| isolation_x |"))
+    lo, hi = prob.set_index("requirement").loc["isolation_x", ["probability_met_ci_low", "probability_met_ci_high"]]
+    assert f"{100 * lo:.2f}-{100 * hi:.2f} %" in row
+    info = json.loads((out / "run.json").read_text())
+    k_all = int(samples["feasible"].sum())
+    assert info["probability_all_met_ci"] == pytest.approx(list(wilson_interval(k_all, 30)), rel=1e-12)
+    assert (out / "montecarlo.png").stat().st_size > 0

@@ -9,14 +9,14 @@ Samples, around the study's design:
 Every sample is evaluated with :func:`vipopt.batch.evaluate_batch` (the full requirement set),
 serially, on local processes, or on a dask.distributed cluster; the chunks are the same in every
 backend, so the results are identical. The study reports the probability of meeting each
-requirement and the worst case found.
+requirement, with its 95 % Wilson score interval (:func:`wilson_interval`), and the worst case found.
 """
 
 from __future__ import annotations
 
 import dataclasses
-
 from functools import partial
+from statistics import NormalDist
 
 import numpy as np
 import pandas as pd
@@ -30,7 +30,7 @@ from ..schema import Field
 from . import limits as L
 from .report import requirements_from_json, write_csv
 
-__all__ = ["sample_inputs", "run_montecarlo", "plot_montecarlo"]
+__all__ = ["sample_inputs", "run_montecarlo", "plot_montecarlo", "wilson_interval", "CONFIDENCE"]
 
 NAME = "montecarlo"
 HELP = "robustness to parameter scatter (probabilities, worst case)"
@@ -48,6 +48,55 @@ OPTIONS = (
     Field("workers", "int", 0, "nonnegative"),
     Field("scheduler_address", "string", ""),
 )
+
+
+#: Confidence level of the intervals of the probabilities.
+CONFIDENCE = 0.95
+
+
+def wilson_interval(k, n, confidence=CONFIDENCE):
+    """Wilson score interval of a binomial proportion: ``k`` successes in ``n`` trials.
+
+    With p = k/n and z the standard normal quantile of (1 + confidence)/2 (1.96 for 95 %),
+
+        centre    = (p + z^2 / (2n)) / (1 + z^2 / n)
+        halfwidth = z / (1 + z^2 / n) * sqrt(p (1 - p) / n + z^2 / (4 n^2))
+
+    and the interval is centre -+ halfwidth (E. B. Wilson, "Probable inference, the law of
+    succession, and statistical inference", J. Amer. Statist. Assoc. 22 (1927) 209-212). Unlike
+    the normal (Wald) interval it stays inside [0, 1] and does not collapse to a point at k = 0
+    or k = n: it is [0, z^2 / (n + z^2)] for k = 0 and [n / (n + z^2), 1] for k = n, the
+    interval a finite number of samples supports for "never" or "always".
+
+    Parameters
+    ----------
+    k, n : int or array_like of int
+        Successes and trials, 0 <= k <= n, n >= 1.
+    confidence : float
+        In (0, 1).
+
+    Returns
+    -------
+    (low, high) : floats (arrays for array input)
+    """
+    k, n = np.asarray(k, float), np.asarray(n, float)
+    if np.any(n < 1) or np.any(k < 0) or np.any(k > n) or not 0 < confidence < 1:
+        raise ValueError(f"wilson_interval: expected 0 <= k <= n, n >= 1 and 0 < confidence < 1, "
+                         f"found k = {k}, n = {n}, confidence = {confidence}")
+    z = NormalDist().inv_cdf(0.5 + confidence / 2)
+    p = k / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z / denom * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    low, high = np.clip(centre - half, 0.0, 1.0), np.clip(centre + half, 0.0, 1.0)
+    low, high = np.where(k == 0, 0.0, low), np.where(k == n, 1.0, high)  # exact ends, not 1 - 1e-17
+    if low.ndim == 0:
+        return float(low), float(high)
+    return low, high
+
+
+def _percent_interval(low, high):
+    return f"{100 * low:.2f}-{100 * high:.2f} %"
 
 
 def parse(o, design, source, section):
@@ -122,7 +171,9 @@ def run(study, out, quiet):
         slack = table[r.slack_column].to_numpy(float)
         k = int(np.nanargmin(np.where(np.isnan(slack), np.inf, slack)))  # the smallest slack is the worst
         vals = table[r.column].to_numpy(float)
-        rows.append({"requirement": r.name, "unit": r.unit, "probability_met": ok.mean(), "limit": r.limit,
+        lo, hi = wilson_interval(int(ok.sum()), len(ok))
+        rows.append({"requirement": r.name, "unit": r.unit, "probability_met": ok.mean(),
+                     "probability_met_ci_low": lo, "probability_met_ci_high": hi, "limit": r.limit,
                      "worst_value": vals[k], "worst_slack": slack[k], "worst_sample": int(table["sample"].iloc[k]),
                      "median_value": float(np.nanmedian(vals))})
     prob = pd.DataFrame(rows)
@@ -136,13 +187,22 @@ def run(study, out, quiet):
              f"(log-normal), bus inertia sigma {o['bus_inertia_rel_sigma']:g}, strut stiffness +-{o['strut_stiffness_rel_tol']:g}"
              f" and damping +-{o['strut_damping_rel_tol']:g} (uniform, per strut). Every sample is evaluated with the",
              "full requirement set (batched, exact extrema and crossings).", "",
-             "| requirement | probability met | limit | median | worst value | worst sample |", "|---|---|---|---|---|---|"]
+             f"The intervals are {100 * CONFIDENCE:g} % Wilson score intervals of the probability (Wilson 1927, "
+             f"JASA 22:209), from the {len(table)} samples: the sampling uncertainty of the estimate, not a model error.",
+             "",
+             f"| requirement | probability met | {100 * CONFIDENCE:g} % interval | limit | median | worst value | worst sample |",
+             "|---|---|---|---|---|---|---|"]
     for _, r in prob.iterrows():
-        lines.append(f"| {r.requirement} | {100 * r.probability_met:.2f} % | {r.limit:g} | {r.median_value:.4g} | "
-                     f"{r.worst_value:.4g} | {r.worst_sample} |")
-    lines += ["", f"All requirements together: met in {100 * table['feasible'].mean():.2f} % of the samples."]
+        lines.append(f"| {r.requirement} | {100 * r.probability_met:.2f} % | "
+                     f"{_percent_interval(r.probability_met_ci_low, r.probability_met_ci_high)} | {r.limit:g} | "
+                     f"{r.median_value:.4g} | {r.worst_value:.4g} | {r.worst_sample} |")
+    feasible = table["feasible"].to_numpy(bool)
+    all_lo, all_hi = wilson_interval(int(feasible.sum()), len(feasible))
+    lines += ["", f"All requirements together: met in {100 * feasible.mean():.2f} % of the samples "
+                  f"({100 * CONFIDENCE:g} % interval {_percent_interval(all_lo, all_hi)})."]
     (out / "summary.md").write_text("\n".join(lines) + "\n")
-    return {"samples": len(table), "probability_all_met": float(table["feasible"].mean()), **meta}
+    return {"samples": len(table), "probability_all_met": float(feasible.mean()),
+            "probability_all_met_ci": [all_lo, all_hi], "confidence": CONFIDENCE, **meta}
 
 
 def plot_montecarlo(table, meta, out):
@@ -157,10 +217,19 @@ def plot_montecarlo(table, meta, out):
         vals = vals[np.isfinite(vals)]
         ax.hist(vals, bins=40, color="C0", alpha=0.8)
         ax.axvline(r.limit, color="k", ls="--", label="limit")
-        ax.set_xlabel(axis_label(r.column) + f" (met in {100 * table[r.pass_column].mean():.1f} %)")
+        ok = table[r.pass_column].to_numpy(bool)
+        lo, hi = wilson_interval(int(ok.sum()), len(ok))
+        ax.set_xlabel(axis_label(r.column) + f" (met in {100 * ok.mean():.1f} %)")
         ax.set_ylabel("samples")
-        ax.legend()
-    fig.suptitle(f"{meta['study']}: {len(table)} samples, all requirements met in {100 * table['feasible'].mean():.1f} %")
+        ax.text(0.02, 0.97, f"P(met) = {100 * ok.mean():.1f} %\n{100 * CONFIDENCE:g} % CI {_percent_interval(lo, hi)}",
+                transform=ax.transAxes, va="top", ha="left", fontsize=9,
+                bbox={"boxstyle": "round", "facecolor": "white", "alpha": 0.8, "edgecolor": "0.7"})
+        ax.legend(loc="upper right")
+        ax.set_ylim(top=1.3 * ax.get_ylim()[1])  # room for the text above the bars
+    feasible = table["feasible"].to_numpy(bool)
+    all_lo, all_hi = wilson_interval(int(feasible.sum()), len(feasible))
+    fig.suptitle(f"{meta['study']}: {len(table)} samples, all requirements met in {100 * feasible.mean():.1f} % "
+                 f"({100 * CONFIDENCE:g} % CI {_percent_interval(all_lo, all_hi)}, Wilson)")
     fig.savefig(out / "montecarlo.png", dpi=130)
     return ["montecarlo.png"]
 
