@@ -10,6 +10,16 @@ directly (:data:`BATCH_PARAMETERS`),
 ``array_damping_ratio``
     the damping ratio of every array mode,
 
+one of the dimensionless factors on a matrix quantity (:data:`SCALE_PARAMETERS`),
+
+``bus_inertia_scale``
+    the whole bus inertia matrix times the factor (about the bus mass centre; the batched
+    evaluator varies it directly, as the Monte Carlo study varies the bus inertia);
+``payload_inertia_scale``
+    the whole payload inertia matrix times the factor,
+
+so a factor of 1 is the design itself and a positive factor keeps the matrix positive definite,
+
 or any scalar-valued key of the design file written ``section.key``, for example
 ``payload.mass_kg``, ``controller.derivative_gain_n_m_s_per_rad`` (every axis),
 ``arrays.mass_kg`` (every array) or ``requirements.min_gain_margin_db``. A design changed
@@ -38,19 +48,23 @@ from .design_io import SCHEMA
 from .errors import DesignError
 from .requirements import evaluate, requirement_columns, requirement_set
 
-__all__ = ["BATCH_PARAMETERS", "ALIASES", "parameter_names", "check_parameter", "validate_value", "batch_compatible",
+__all__ = ["BATCH_PARAMETERS", "SCALE_PARAMETERS", "ALIASES", "parameter_names", "check_parameter", "validate_value", "batch_compatible",
            "apply_parameters", "evaluate_points", "map_chunks"]
 
 #: Parameters that the batched evaluator varies directly.
 BATCH_PARAMETERS = ("strut_stiffness_n_per_m", "strut_damping_n_s_per_m", "array_fundamental_hz",
-                    "array_damping_ratio")
+                    "array_damping_ratio", "bus_inertia_scale")
+
+#: Dimensionless factors on a whole matrix of the design: name to (section, key).
+SCALE_PARAMETERS = {"bus_inertia_scale": ("bus", "inertia_kg_m2"),
+                    "payload_inertia_scale": ("payload", "inertia_kg_m2")}
 
 _SCALAR_KINDS = ("number", "per_strut", "per_axis", "per_mode_or_scalar")
 
 
 def parameter_names():
     """Every parameter name a sweep or a boundary accepts."""
-    names = list(BATCH_PARAMETERS)
+    names = list(BATCH_PARAMETERS) + [n for n in SCALE_PARAMETERS if n not in BATCH_PARAMETERS]
     for section, fields in SCHEMA.items():
         for f in fields:
             if f.kind in _SCALAR_KINDS:
@@ -119,13 +133,22 @@ def apply_parameters(design, values, source="<parameters>"):
         return dataclasses.replace(obj, **{k: np.full(np.shape(getattr(obj, k)), float(v))
                                            if np.ndim(getattr(obj, k)) else float(v) for k, v in keys.items()})
 
-    changes = {}
+    changes, scales = {}, {}
     for name, value in values.items():
-        if name not in BATCH_PARAMETERS:
+        if name in SCALE_PARAMETERS:
+            scales[name] = value
+        elif name not in BATCH_PARAMETERS:
             section, key = name.split(".", 1)
             changes.setdefault(section, {})[key] = value
     try:
         sections = {}
+        for name, factor in scales.items():
+            section, key = SCALE_PARAMETERS[name]
+            factor = float(factor)
+            if not (math.isfinite(factor) and factor > 0):
+                schema.fail(name, "a positive factor", factor)
+            obj = sections.get(section, getattr(design, section))
+            sections[section] = dataclasses.replace(obj, **{key: factor * np.asarray(getattr(obj, key), float)})
         for section, keys in changes.items():
             if section == "arrays":
                 arrays = []
@@ -136,7 +159,7 @@ def apply_parameters(design, values, source="<parameters>"):
                         raise schema.located(exc, None, "arrays", f"arrays[{j}]") from None
                 sections[section] = tuple(arrays)
             else:
-                sections[section] = changed(getattr(design, section), keys)
+                sections[section] = changed(sections.get(section, getattr(design, section)), keys)
         if sections:
             design = design.replace(**sections)
         if "strut_stiffness_n_per_m" in values or "strut_damping_n_s_per_m" in values:

@@ -21,7 +21,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import DesignError
-from ..parameters import evaluate_points
+from ..parameters import SCALE_PARAMETERS, evaluate_points
 from ..plots import axis_label, new_figure
 from ..requirements import GROUPS, requirement_set
 from .axes import BACKEND_OPTIONS, check_backend, read_axis
@@ -176,6 +176,8 @@ def base_values(design, names):
             v = min(float(np.min(a.frequencies_hz)) for a in design.arrays) if design.arrays else math.nan
         elif name == "array_damping_ratio":
             v = float(design.arrays[0].damping_ratio[0]) if design.arrays else math.nan
+        elif name in SCALE_PARAMETERS:
+            v = 1.0  # a factor on the design's own matrix
         else:
             section, key = name.split(".", 1)
             obj = design.arrays[0] if section == "arrays" and design.arrays else getattr(design, section, None)
