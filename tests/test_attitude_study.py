@@ -17,8 +17,19 @@ def _small_study(tmp_path):
     return p
 
 
-def test_attitude_study_writes_table1_fig6_thresholds_and_map(tmp_path):
-    assert main(["run", str(_small_study(tmp_path)), "--results-dir", str(tmp_path / "r"), "--quiet"]) == 0
+def test_attitude_study_writes_table1_fig6_thresholds_and_map(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("VIPOPT_PROGRESS_SECONDS", "0")  # progress lines at every tenth (stderr is no terminal)
+    assert main(["run", str(_small_study(tmp_path)), "--results-dir", str(tmp_path / "r")]) == 0
+    # the progress in a log: plain lines, no escape codes; the long steps (thresholds, boundary
+    # curve, map, sensitivity) report their own searches and points inside the 7 steps
+    err = capsys.readouterr().err
+    assert "\x1b[" not in err and "\r" not in err
+    lines = err.splitlines()
+    assert "attitude study 4/7 > damping thresholds: 6/6 searches (100 %)" in err
+    assert any(x.startswith("attitude study 5/7 > boundary curve: ") and "/12 searches (" in x for x in lines)
+    assert any(x.startswith("attitude study 5/7 > feasibility map: ") and "/9 points (" in x for x in lines)
+    assert any(x.startswith("attitude study 6/7 > threshold sensitivity: ") for x in lines)
+    assert lines[-1].startswith("attitude study: 7/7 steps (100 %), done in ")
     out = tmp_path / "r" / "loop"
     for name in ("table1_margins.csv", "fig6_gain_margin_vs_array_damping.csv", "fig6_gain_margin_vs_array_damping.png",
                  "damping_thresholds.csv", "feasibility_map.csv", "feasibility_map.png", "summary.md",

@@ -143,3 +143,21 @@ def test_maximise_the_smallest_gain_margin():
     assert res.status and res.iterations > 0
     assert res.objective >= paper_gm - 1e-6
     assert res.feasible == evaluate(res.design).feasible
+
+
+def test_the_iteration_callback_reports_every_ipopt_iteration():
+    """CoDesignProblem.solve(on_iteration=...) is called by the same IPOPT iteration callback that
+    handles Ctrl-C: once per iteration of every exchange round (iteration 0 included), and a
+    failing callback changes nothing."""
+    prob = CoDesignProblem(paper_design(), [DesignVariable("array_damping_ratio", 1e-3, 0.05)],
+                           objective="min_array_damping")
+    calls = []
+    res = prob.solve(on_iteration=lambda: calls.append(len(calls)))
+    assert len(calls) == len(res.history["obj"]) == res.iterations + res.exchange_rounds + 1
+    assert prob._stop.on_iteration is None  # not left on the solver for the next solve
+
+    def broken():
+        raise RuntimeError("progress failed")
+
+    again = prob.solve(on_iteration=broken)
+    assert (again.status, again.iterations, again.values) == (res.status, res.iterations, res.values)

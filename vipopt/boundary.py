@@ -111,10 +111,10 @@ def trace_boundaries(evaluator, along_values, lo, hi, scale="log", find="min", s
     from_u = (lambda u: np.exp(u)) if scale == "log" else (lambda u: lo + np.asarray(u) * (hi - lo))
     s = from_u(np.linspace(to_u(lo), to_u(hi), scan_points))
     s[0], s[-1] = lo, hi  # exactly: exp(log(x)) may step past a limit the design file enforces
-    from tqdm import tqdm
+    from .studies.report import progress
 
     rounds = int(math.ceil(math.log2(max(abs(to_u(s[1]) - to_u(s[0])) / rtol, 2.0))))
-    bar = tqdm(total=1 + rounds, desc="boundary", disable=quiet, leave=False)
+    bar = progress(None, quiet, "boundary", total=1 + rounds, unit="rounds")
     ok, scan_table = evaluator.holds(np.repeat(a, scan_points), np.tile(s, n))
     bar.update()
     ok = ok.reshape(n, scan_points)

@@ -349,7 +349,8 @@ def _backoff(bound, direction):
 
 
 class _StopRequest(ca.Callback):
-    """IPOPT's iteration callback: asks IPOPT to stop (``User_Requested_Stop``) once ``requested``.
+    """IPOPT's iteration callback: asks IPOPT to stop (``User_Requested_Stop``) once ``requested``,
+    and calls ``on_iteration()`` (when set) at every iteration, for progress.
 
     CasADi turns a SIGINT during a solve into a failed function evaluation, which IPOPT recovers
     from, so a Ctrl-C was lost and the solve ran on. :func:`_interruptible` records the SIGINT
@@ -359,6 +360,7 @@ class _StopRequest(ca.Callback):
     def __init__(self, nx, ng, np_):
         ca.Callback.__init__(self)
         self.requested = False
+        self.on_iteration = None
         self._sizes = {"x": nx, "f": 1, "g": ng, "lam_x": nx, "lam_g": ng, "lam_p": np_}
         self.construct("stop_request", {})
 
@@ -378,6 +380,11 @@ class _StopRequest(ca.Callback):
         return ca.Sparsity.dense(self._sizes[ca.nlpsol_out(i)], 1)
 
     def eval(self, arg):
+        if self.on_iteration is not None and not self.requested:
+            try:
+                self.on_iteration()
+            except Exception:  # progress never fails a solve (CasADi would turn it into an error)
+                pass
         return [1.0 if self.requested else 0.0]
 
 
@@ -752,7 +759,7 @@ class CoDesignProblem:
         self._lbg = np.array([_backoff(v, +1) for v in lower], float)
         self._ubg = np.array([_backoff(v, -1) for v in upper], float)
 
-    def solve(self, z0=None, start=0, max_rounds=None, bounds=None):
+    def solve(self, z0=None, start=0, max_rounds=None, bounds=None, on_iteration=None):
         """Solve from one start with the exchange method and verify the result exactly.
 
         Parameters
@@ -766,6 +773,9 @@ class CoDesignProblem:
         bounds : (ndarray, ndarray), optional
             Scaled variable bounds tighter than the variables' own (an epsilon constraint on a
             variable).
+        on_iteration : callable, optional
+            Called with no argument after every IPOPT iteration (of every exchange round), for
+            progress; its errors are ignored.
 
         Returns
         -------
@@ -790,7 +800,11 @@ class CoDesignProblem:
             lbg, ubg = self._bounds_for(active)
             try:
                 with _interruptible(self._stop):  # Ctrl-C stops IPOPT and raises KeyboardInterrupt
-                    sol = self.solver(x0=x, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+                    self._stop.on_iteration = on_iteration
+                    try:
+                        sol = self.solver(x0=x, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+                    finally:
+                        self._stop.on_iteration = None
                     stats = self.solver.stats()
             except RuntimeError as exc:  # evaluation errors inside IPOPT
                 status, success, message = "solver_error", False, str(exc).splitlines()[0]

@@ -249,7 +249,19 @@ def _ignore_sigint():
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def map_chunks(function, chunks, backend="processes", workers=0, scheduler_address="", quiet=True, desc=""):
+def _sizes(chunks):
+    """Items per chunk (1 for a chunk without a length)."""
+    out = []
+    for ch in chunks:
+        try:
+            out.append(len(ch))
+        except TypeError:
+            out.append(1)
+    return out
+
+
+def map_chunks(function, chunks, backend="processes", workers=0, scheduler_address="", quiet=True, desc="",
+               unit="points"):
     """Apply ``function`` to every chunk on a backend and return the results in order.
 
     Parameters
@@ -262,14 +274,17 @@ def map_chunks(function, chunks, backend="processes", workers=0, scheduler_addre
         there is a single chunk. ``"dask"`` submits to the dask.distributed scheduler at
         ``scheduler_address`` (a string, or a ``Client``).
     quiet : bool
-        No progress bar.
+        No progress (:func:`vipopt.studies.report.progress`).
+    desc, unit : str
+        The progress counts the items of the chunks (``len(chunk)``), in ``unit``.
 
     Notes
     -----
     The chunks are the same on every backend, so the results are identical.
     """
-    from tqdm import tqdm
+    from .studies.report import progress
 
+    sizes = _sizes(chunks)
     n_workers = min(workers or os.cpu_count() or 1, len(chunks))
     if backend == "processes" and n_workers > 1:
         from concurrent.futures import ProcessPoolExecutor
@@ -277,7 +292,12 @@ def map_chunks(function, chunks, backend="processes", workers=0, scheduler_addre
         # the workers ignore Ctrl-C (the terminal sends it to them too); the parent stops them
         pool = ProcessPoolExecutor(max_workers=n_workers, initializer=_ignore_sigint)
         try:
-            return list(tqdm(pool.map(function, chunks), total=len(chunks), desc=desc, disable=quiet, leave=False))
+            with progress(None, quiet, desc, total=sum(sizes), unit=unit) as bar:
+                results = []
+                for size, result in zip(sizes, pool.map(function, chunks)):
+                    results.append(result)
+                    bar.update(size)
+            return results
         except BaseException:
             pool.shutdown(wait=True, cancel_futures=True)  # not the chunks still queued
             raise
@@ -299,13 +319,20 @@ def map_chunks(function, chunks, backend="processes", workers=0, scheduler_addre
             client = scheduler_address
         try:
             futures = client.map(function, chunks, pure=False)
-            for _ in tqdm(as_completed(futures), total=len(futures), desc=desc, disable=quiet, leave=False):
-                pass
+            index = {f.key: i for i, f in enumerate(futures)}
+            with progress(None, quiet, desc, total=sum(sizes), unit=unit) as bar:
+                for f in as_completed(futures):
+                    bar.update(sizes[index[f.key]])
             return client.gather(futures)
         finally:
             if isinstance(scheduler_address, str):
                 client.close()
-    return [function(ch) for ch in tqdm(chunks, desc=desc, disable=quiet, leave=False)]
+    results = []
+    with progress(None, quiet, desc, total=sum(sizes), unit=unit) as bar:
+        for size, ch in zip(sizes, chunks):
+            results.append(function(ch))
+            bar.update(size)
+    return results
 
 
 def evaluate_points(base, names, points, source="<points>", backend="processes", workers=0, scheduler_address="",

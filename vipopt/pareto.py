@@ -164,7 +164,7 @@ def solve_front(problem, epsilon, levels, sense, starts=2, seed=0, quiet=True):
     After the first pass, every level is re-solved from the best design of any other level that
     also meets this level's bound, where that design is better than the level's own optimum.
     """
-    from tqdm import tqdm
+    from .studies.report import progress
 
     kind, field = EPSILON_QUANTITIES[epsilon].kind, epsilon
     base_req = problem.req
@@ -174,7 +174,7 @@ def solve_front(problem, epsilon, levels, sense, starts=2, seed=0, quiet=True):
     rng = np.random.default_rng(seed)
     sign = -1.0 if problem.objective.sense == "max" else 1.0
     out, previous = [], None
-    for level in tqdm(order, desc="epsilon levels", disable=quiet, leave=False):
+    for level in progress(order, quiet, "epsilon levels", unit="levels"):
         blo, bhi = lo.copy(), hi.copy()
         if kind == "requirement":
             problem.set_requirements(dataclasses.replace(base_req, **{field: float(level)}))

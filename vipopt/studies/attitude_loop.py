@@ -118,21 +118,27 @@ def _group_holds(requirements, group_name, values):
     return all(r.passed(values[r.name]) for r in requirement_set(requirements) if r.group == group_name)
 
 
-def _thresholds(design, fundamentals, o, quiet):
+def _thresholds(design, fundamentals, o, quiet, desc="damping thresholds"):
     rows = []
     items = [(f0, lm) for f0 in fundamentals for lm in LOOP_MODELS]
-    for f0, lm in progress(items, quiet, "damping thresholds"):
+    # three searches per fundamental and loop model, about 2 s each: the progress counts searches
+    bar = progress(None, quiet, desc, total=3 * len(items), unit="searches")
+    for f0, lm in items:
         p = _Predicates(design, f0, lm)
         lo, hi = o["damping_search_min"], o["damping_search_max"]
         st = lower_threshold(p.stable, lo, hi)
+        bar.update()
         gm = lower_threshold(p.gain_margin_ok, lo, hi)
+        bar.update()
         tq = lower_threshold(p.torque_ok, lo, hi)
+        bar.update()
         rows.append({"array_fundamental_hz": f0, "loop_model": lm,
                      "min_damping_for_stability": st.value, "stability_status": st.status,
                      "min_damping_for_gain_margin": gm.value, "gain_margin_status": gm.status,
                      "min_damping_for_torque_band": tq.value, "torque_band_status": tq.status,
                      "limit_min_gain_margin_db": design.requirements.min_gain_margin_db,
                      "limit_max_torque_deviation": design.requirements.max_torque_deviation})
+    bar.close()
     return pd.DataFrame(rows)
 
 
@@ -185,7 +191,7 @@ def _fig6(design, o, quiet):
     zetas = np.geomspace(o["fig6_damping_min"], o["fig6_damping_max"], o["fig6_points"])
     rows = []
     items = [(lm, z) for lm in LOOP_MODELS for z in zetas]
-    for lm, z in progress(items, quiet, "Fig. 6 scan"):
+    for lm, z in progress(items, quiet, "Fig. 6 scan", unit="points"):
         loop = AttitudeLoop(design.with_arrays(damping_ratio=z), loop_model=lm)
         stable = loop.is_stable()
         for axis, m in loop.all_margins(points=600).items():
@@ -202,7 +208,7 @@ def _map(design, o, quiet):
     items = [(f0, z) for f0 in f0s for z in zetas]
     req = design.requirements
     gm_group, tq_group = group("gain_margin"), group("torque")
-    for f0, z in progress(items, quiet, "feasibility map"):
+    for f0, z in progress(items, quiet, "feasibility map", unit="points"):
         d = design.with_arrays(fundamental_hz=f0, damping_ratio=z)
         model = build_model(d)
         tq = {f"torque_deviation_{k}": v.deviation for k, v in torque_deviations(model, req.torque_band_max_hz).items()}
@@ -233,23 +239,31 @@ def _plant_phase(design):
     return pd.DataFrame(out)
 
 
-def _participation_sensitivity(design, o):
+def _participation_sensitivity(design, o, quiet=True):
     """Cascade threshold against the arrays' modal participation and r_db."""
     rows = []
     lo, hi = o["damping_search_min"], o["damping_search_max"]
     f0 = _fundamental_hz(design)
+    bar = progress(None, quiet, "threshold sensitivity", total=12, unit="searches")
+
+    def lower_threshold_counted(*args):
+        out = lower_threshold(*args)
+        bar.update()
+        return out
+
     for factor in (0.5, 1.0, 1.5):
         arrays = tuple(dataclasses.replace(a, mass_kg=a.mass_kg * factor) for a in design.arrays)
         d = design.replace(arrays=arrays)
         p = _Predicates(d, f0, "cascade")
         rows.append({"input": "array modal participation factor (mass scale)", "value": factor,
-                     "cascade_min_damping_for_stability": lower_threshold(p.stable, lo, hi).value,
-                     "coupled_min_damping_for_stability": lower_threshold(_Predicates(d, f0, "coupled").stable, lo, hi).value})
+                     "cascade_min_damping_for_stability": lower_threshold_counted(p.stable, lo, hi).value,
+                     "coupled_min_damping_for_stability": lower_threshold_counted(_Predicates(d, f0, "coupled").stable, lo, hi).value})
     for rz in (0.0, 0.75, 1.5):
         d = design.replace(bus=dataclasses.replace(design.bus, base_platform_offset_m=np.array([0.0, 0.0, rz])))
         rows.append({"input": "bus.base_platform_offset_m[z] (m)", "value": rz,
-                     "cascade_min_damping_for_stability": lower_threshold(_Predicates(d, f0, "cascade").stable, lo, hi).value,
-                     "coupled_min_damping_for_stability": lower_threshold(_Predicates(d, f0, "coupled").stable, lo, hi).value})
+                     "cascade_min_damping_for_stability": lower_threshold_counted(_Predicates(d, f0, "cascade").stable, lo, hi).value,
+                     "coupled_min_damping_for_stability": lower_threshold_counted(_Predicates(d, f0, "coupled").stable, lo, hi).value})
+    bar.close()
     return pd.DataFrame(rows)
 
 
@@ -334,7 +348,7 @@ def _plot_plant_phase(pp, path):
 
 def run(study, out, quiet):
     design, o = study.design, study.options
-    steps = progress(range(7), quiet, "attitude study", total=7)
+    steps = progress(None, quiet, "attitude study", total=7, unit="steps")
     table1 = _table1(design)
     write_csv(table1, out / "table1_margins.csv")
     steps.update()
@@ -349,7 +363,7 @@ def run(study, out, quiet):
     write_csv(thresholds, out / "damping_thresholds.csv")
     steps.update()
     f_curve = np.geomspace(o["map_fundamental_min_hz"], o["map_fundamental_max_hz"], o["boundary_fundamentals"])
-    curve = _thresholds(design, list(f_curve), o, quiet)
+    curve = _thresholds(design, list(f_curve), o, quiet, "boundary curve")
     write_csv(curve, out / "feasibility_boundaries.csv")
     fmap = _map(design, o, quiet)
     write_csv(fmap, out / "feasibility_map.csv")
@@ -358,7 +372,7 @@ def run(study, out, quiet):
     pp = _plant_phase(design)
     write_csv(pp, out / "plant_phase_near_array_mode.csv")
     _plot_plant_phase(pp, out / "plant_phase_near_array_mode.png")
-    sens = _participation_sensitivity(design, o)
+    sens = _participation_sensitivity(design, o, quiet)
     write_csv(sens, out / "threshold_sensitivity.csv")
     xy = _xy_sensitivity(design)
     write_csv(xy, out / "table1_xy_sensitivity.csv")

@@ -141,7 +141,7 @@ def run_montecarlo(design, inputs, backend="serial", chunk=256, workers=0, sched
     """Evaluate sampled inputs on a backend; returns a DataFrame, one row per sample."""
     chunks = _split(inputs, chunk)
     results = map_chunks(partial(_evaluate_chunk, design), chunks, backend, workers, scheduler_address, quiet,
-                         desc="Monte Carlo")
+                         desc="Monte Carlo", unit="samples")
     frames = []
     for ch, res in zip(chunks, results):
         f = res.frame()
