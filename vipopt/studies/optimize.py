@@ -75,7 +75,7 @@ def run(study, out, quiet):
     starts = [problem.scaled_start()] + [lo + rng.uniform(0.1, 0.9, len(lo)) * (hi - lo) for _ in range(o["starts"] - 1)]
     results = []
     for i, z0 in enumerate(progress(starts, quiet, "starts", unit="starts")):
-        with progress(None, quiet, f"start {i + 1} IPOPT", unit="iterations") as iterations:
+        with progress(None, quiet, "IPOPT", unit="iterations") as iterations:
             results.append(problem.solve(z0, start=i, on_iteration=iterations.update))
     sign = -1.0 if OBJECTIVES[o["objective"]].sense == "max" else 1.0
     feasible = [r for r in results if r.feasible]
