@@ -68,7 +68,7 @@ def test_every_study_runs_on_a_small_grid(path, tmp_path):
         # a NaN in a table is flagged by a status column, or is a frequency that does not apply
         # (no crossing, no attaining frequency)
         numbers = table.select_dtypes("number")
-        values = numbers[[c for c in numbers.columns if not any(w in c for w in ("freq", "crossover", "bandwidth"))]]
+        values = numbers[[c for c in numbers.columns if not any(w in c for w in ("freq", "at_hz", "crossover", "bandwidth"))]]
         if values.isna().to_numpy().any():
             assert {"status", "solver_status", "message"} & set(table.columns), (csv.name, list(values.columns))
 

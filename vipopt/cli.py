@@ -37,6 +37,9 @@ def _setup_run(p):
     p.add_argument("studies", nargs="+", metavar="STUDY", help="study files (TOML)")
     p.add_argument("--results-dir", default="results", help="root of the results folders (default: results)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument("--fail-on-infeasible", action="store_true",
+                   help="exit 1 when a co-design or a Pareto level finds no feasible design, an evaluate "
+                        "study's design fails, or a simulation fails (after running every study)")
 
 
 def _cmd_run(args):
@@ -48,10 +51,19 @@ def _cmd_run(args):
     path_text(args.results_dir, "--results-dir", what="a folder path")
     if Path(args.results_dir).exists() and not Path(args.results_dir).is_dir():
         raise DesignError("expected a folder for the results, found a file", args.results_dir, "--results-dir")
+    from .studies.report import read_run_info
+
     studies = [load_study(path) for path in args.studies]  # validate all before writing anything
+    infeasible = []
     for study in studies:
         out = run_study(study, args.results_dir, quiet=args.quiet)
-        print(f"{study.name}: wrote {out}/")
+        verdict = read_run_info(out).get("verdict") or {}
+        print(f"{study.name}: {verdict.get('text', 'done')}; wrote {out}/", flush=True)
+        if verdict.get("feasible") is False:
+            infeasible.append(study.name)
+    if infeasible and args.fail_on_infeasible:
+        print(f"vipopt: no feasible design in {', '.join(infeasible)} (--fail-on-infeasible)", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -70,7 +82,8 @@ def _table(ev):
     for r in ev.requirements:
         lines.append(f"{r.name:<30} {_fmt(r.value):>11} {r.unit:>4} {_fmt(r.lower):>9} {_fmt(r.upper):>9} "
                      f"{_fmt(r.slack):>11} {_fmt(r.freq_hz):>9}  {'pass' if r.passed else 'FAIL'}")
-    lines.append(f"feasible: {ev.feasible}")
+    lines.append(f"feasible: {ev.feasible}; limiting requirement: {ev.limiting_requirement}")
+    lines += [f"note: {d}" for d in ev.diagnoses]
     return "\n".join(lines)
 
 

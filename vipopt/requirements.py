@@ -322,6 +322,15 @@ class RequirementResult:
         """Whether the requirement holds."""
         return self.requirement.passed(self.value)
 
+    @property
+    def relative_slack(self):
+        """Slack over the size of the limit; a zero limit (the spectral abscissa) gives +-inf by
+        the verdict, NaN stays NaN."""
+        slack, limit = self.slack, abs(self.requirement.limit)
+        if math.isnan(slack) or limit > 0:
+            return slack / limit if limit > 0 else slack
+        return math.inf if self.passed else -math.inf
+
     def __repr__(self):
         return (f"RequirementResult({self.name}={self.value:.6g}{'' if self.unit == '1' else ' ' + self.unit}, "
                 f"slack={self.slack:.4g}, {'pass' if self.passed else 'FAIL'})")
@@ -330,7 +339,7 @@ class RequirementResult:
         """name, group, unit, value, bounds, slack, verdict and frequency; infinities as None."""
         return {"name": self.name, "group": self.group, "unit": self.unit, "value": _num(self.value),
                 "lower": _num(self.lower), "upper": _num(self.upper), "slack": _num(self.slack),
-                "passed": self.passed, "freq_hz": _num(self.freq_hz)}
+                "passed": self.passed, "at_hz": _num(self.freq_hz)}
 
 
 def _num(v):
@@ -360,6 +369,9 @@ class Evaluation:
         ``"coupled"`` or ``"cascade"``.
     requirements : tuple of RequirementResult
         In the order of :func:`requirement_set`.
+    diagnoses : tuple of str
+        Findings an engineer needs beside the numbers (:func:`diagnose`): a requirement set at
+        0 Hz by the masses and inertias, the unstable axis and pole, a slow closed-loop pole.
     """
 
     natural_frequencies_hz: np.ndarray
@@ -372,11 +384,19 @@ class Evaluation:
     loop_model: str
     requirements: tuple
     extras: dict = field(default_factory=dict)
+    diagnoses: tuple = ()
 
     @property
     def feasible(self):
         """True when every requirement passes."""
         return all(r.passed for r in self.requirements)
+
+    @property
+    def limiting_requirement(self):
+        """Name of the requirement with the smallest slack relative to its limit (the one that
+        binds first, or fails worst); None when every value is NaN."""
+        rows = [r for r in self.requirements if not math.isnan(r.relative_slack)]
+        return min(rows, key=lambda r: r.relative_slack).name if rows else None
 
     def values(self):
         """Requirement name to its value."""
@@ -419,6 +439,8 @@ class Evaluation:
             "loop_model": self.loop_model,
             "requirements": [r.to_json_dict() for r in self.requirements],
             "feasible": self.feasible,
+            "limiting_requirement": self.limiting_requirement,
+            "diagnoses": list(self.diagnoses),
         }
         out.update(self.extras)
         return out
@@ -468,5 +490,75 @@ def evaluate(design, model=None, loop_model=None):
         else:
             value, at = abscissa, math.nan
         results.append(RequirementResult(r, float(value), float(at)))
+    results = tuple(results)
     return Evaluation(freq_hz, zeta, corners, iso_all, torque, margins, abscissa < 0, loop.loop_model,
-                      tuple(results))
+                      results, diagnoses=diagnose(design, model, loop, results))
+
+
+#: A stable closed loop whose slowest pole decays slower than this (1/s) is remarked on.
+SLOW_POLE_PER_S = 1e-3
+
+
+def diagnose(design, model, loop, results):
+    """What the numbers alone do not tell (one sentence each).
+
+    - A torque requirement that fails, or binds first, at 0 Hz: there the control torque splits
+      between payload and bus by their rigid-body inertias about the common mass centre (the
+      rigid-body limit of Eq. 14), which no strut or array frequency or damping moves.
+    - An unstable closed loop: the axis whose attitude the unstable pole moves most, the pole,
+      and whether the gains are the paper's defaults (tuned for the paper's 1364/1164/1255 kg m^2
+      bus, Sect. 3.2).
+    - A stable closed loop with a pole slower than :data:`SLOW_POLE_PER_S`: its time constant.
+
+    Parameters
+    ----------
+    design : Design
+    model : StructuralModel
+    loop : AttitudeLoop
+    results : sequence of RequirementResult
+
+    Returns
+    -------
+    tuple of str
+    """
+    from .design import Controller
+
+    out = []
+    rows = [r for r in results if not math.isnan(r.relative_slack)]
+    limiting = min(rows, key=lambda r: r.relative_slack).name if rows else None
+    G0 = None
+    for r in results:
+        if r.group == "torque" and (not r.passed or r.name == limiting):
+            if G0 is None:
+                from .statespace import frequency_response
+
+                G0 = frequency_response(model, [0.0])[0]  # the rigid-body limit
+            i_dir = ("x", "y", "z", "rx", "ry", "rz").index(r.requirement.member)
+            if not abs(abs(abs(G0[i_dir, i_dir]) - 1.0) - r.value) <= 1e-6 * max(r.value, 1e-12):
+                continue  # set by a mode in the band, which the design variables move
+            axis = "xyz"[("rx", "ry", "rz").index(r.requirement.member)]
+            i = "xyz".index(axis)
+            p, b = design.payload, design.bus
+            out.append(f"{r.name} = {r.value:.4g} is set at 0 Hz, the rigid-body limit, where the control torque "
+                       f"divides between payload and bus by their masses and inertias about the common mass centre "
+                       f"(payload {p.mass_kg:g} kg, I_{axis}{axis} {p.inertia_kg_m2[i, i]:g} kg m^2; bus "
+                       f"{b.mass_kg:g} kg, I_{axis}{axis} {b.inertia_kg_m2[i, i]:g} kg m^2; and the arrays' masses): "
+                       "no strut, array frequency or array damping setting moves it")
+    a = loop.spectral_abscissa()
+    if a >= 0:
+        A = loop.closed_loop_matrix()
+        w, V = np.linalg.eig(A)
+        k = int(np.argmax(w.real))
+        n = loop.A_plant.shape[0]
+        axis = AXES[int(np.argmax(np.abs(loop.C_theta @ V[:n, k])))]
+        c = design.controller
+        paper = Controller()
+        same = all(np.array_equal(getattr(c, f), getattr(paper, f)) for f in
+                   ("proportional_gain_n_m_per_rad", "integral_gain_n_m_per_rad_s", "derivative_gain_n_m_s_per_rad"))
+        out.append(f"the closed loop is unstable: pole {w[k].real:.4g}{w[k].imag:+.4g}j 1/s, mostly in the {axis} "
+                   "attitude" + ("; the controller gains are the paper's defaults, tuned for its bus (Sect. 3.2): "
+                                 "set [controller] for this design" if same else ""))
+    elif a > -SLOW_POLE_PER_S:
+        out.append(f"the closed loop is stable, but its slowest pole ({a:.3g} 1/s) decays with a time constant of "
+                   f"{-1 / a / 3600:.2g} h")
+    return tuple(out)

@@ -26,7 +26,7 @@ from ..schema import Field, check_count, require_increasing
 from . import limits as L
 from .paper import paper_value
 from .paper_reproduction import array_summary
-from .report import progress, write_csv
+from .report import progress, verdict, write_csv
 
 __all__ = ["paper_table1"]
 
@@ -366,7 +366,8 @@ def run(study, out, quiet):
     (out / "summary.md").write_text(_summary(study, table1, comparison, thresholds, pp, sens, xy))
     steps.update()
     steps.close()
-    return {}
+    return {"verdict": verdict(f"gain-margin damping thresholds at {len(thresholds)} array fundamentals, a "
+                               f"{o['map_points']} x {o['map_points']} feasibility map")}
 
 
 def _fmt(v, spec=".3g"):

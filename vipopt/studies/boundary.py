@@ -29,7 +29,7 @@ from ..requirements import GROUPS, requirement_set
 from .axes import BACKEND_OPTIONS, check_backend, read_axis
 from ..schema import Field, check_count
 from . import limits as L
-from .report import write_csv
+from .report import verdict, write_csv
 
 __all__ = ["requirement_selector", "plot_boundary"]
 
@@ -123,7 +123,11 @@ def run(study, out, quiet):
         lines.append(f"| {r[along.parameter]:.4g} | {r[f'boundary_{search.parameter}']:.5g} | {r.status} | "
                      f"{r.limiting_requirement} |")
     (out / "summary.md").write_text("\n".join(lines) + "\n")
-    return {"evaluations": int(table["evaluations"].sum()), **meta}
+    counts = table["status"].value_counts()
+    text = ", ".join(f"{counts[s]} {s.replace('_', ' ')}" for s in ("found", "holds_everywhere", "never_holds",
+                                                                      "evaluation_failed") if s in counts)
+    return {"evaluations": int(table["evaluations"].sum()), **meta,
+            "verdict": verdict(f"boundary over {len(table)} values of {along.parameter}: {text}")}
 
 
 class _BoundaryEvaluator:

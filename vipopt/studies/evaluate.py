@@ -13,7 +13,7 @@ from ..statespace import frequency_response
 from ..structure import build_model
 from ..schema import Field, require_increasing
 from . import limits as L
-from .report import write_csv, write_json
+from .report import evaluation_verdict, write_csv, write_json
 
 __all__ = ["requirement_table", "write_transmissibility"]
 
@@ -38,7 +38,7 @@ def requirement_table(evaluation):
     slack (to the binding bound), verdict and the frequency that sets the value."""
     return pd.DataFrame(
         [{"requirement": r.name, "group": r.group, "unit": r.unit, "value": r.value, "lower": r.lower,
-          "upper": r.upper, "slack": r.slack, "passed": r.passed, "at_freq_hz": r.freq_hz}
+          "upper": r.upper, "slack": r.slack, "passed": r.passed, "at_hz": r.freq_hz}
          for r in evaluation.requirements])
 
 
@@ -71,5 +71,8 @@ def run(study, out, quiet):
     for r in ev.requirements:
         lines.append(f"| {r.name} | {r.value:.5g} | {r.unit} | {r.lower:.4g} | {r.upper:.4g} | {r.slack:.4g} | "
                      f"{'yes' if r.passed else 'NO'} | {r.freq_hz:.4g} |")
+    lines += ["", f"Limiting requirement (smallest slack relative to its limit): **{ev.limiting_requirement}**."]
+    lines += ["", *[f"- Note: {d}." for d in ev.diagnoses]] if ev.diagnoses else []
     (out / "summary.md").write_text("\n".join(lines) + "\n")
-    return {"feasible": ev.feasible}
+    return {"feasible": ev.feasible, "limiting_requirement": ev.limiting_requirement,
+            "verdict": evaluation_verdict(ev)}

@@ -28,7 +28,7 @@ from ..plots import axis_label, new_figure
 from ..requirements import GROUPS, requirement_set
 from ..schema import Field
 from . import limits as L
-from .report import requirements_from_json, write_csv
+from .report import requirements_from_json, verdict, write_csv
 
 __all__ = ["sample_inputs", "run_montecarlo", "plot_montecarlo"]
 
@@ -142,7 +142,10 @@ def run(study, out, quiet):
                      f"{r.worst_value:.4g} | {r.worst_sample} |")
     lines += ["", f"All requirements together: met in {100 * table['feasible'].mean():.2f} % of the samples."]
     (out / "summary.md").write_text("\n".join(lines) + "\n")
-    return {"samples": len(table), "probability_all_met": float(table["feasible"].mean()), **meta}
+    p_all = float(table["feasible"].mean())
+    return {"samples": len(table), "probability_all_met": p_all, **meta,
+            "verdict": verdict(f"every requirement met in {int(table['feasible'].sum())} of {len(table)} samples "
+                               f"({100 * p_all:.2f} %)")}
 
 
 def plot_montecarlo(table, meta, out):

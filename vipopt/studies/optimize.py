@@ -27,7 +27,7 @@ from ..plots import new_figure
 from ..requirements import evaluate
 from ..schema import Field
 from . import limits as L
-from .report import progress, write_csv
+from .report import progress, verdict, write_csv
 from .variables import parse_codesign_options
 
 __all__ = ["plot_convergence", "base_label"]
@@ -109,8 +109,18 @@ def run(study, out, quiet):
                                     "dual_infeasibility"])
     write_csv(history, out / "convergence.csv")
     plot_convergence(history, {"study": study.name, "objective": o["objective"]}, out)
-    (out / "summary.md").write_text(_summary(study, problem, results, best, comparison, design_file))
-    return {"solver": {"build_time_s": problem.build_time_s,
+    (out / "summary.md").write_text(_summary(study, problem, results, best, comparison, design_file, ev_base, ev_opt))
+    if best is not None:
+        text = f"optimum feasible, active: {', '.join(best.active) or 'none'}"
+    else:
+        statuses = ", ".join(sorted({r.status for r in results}))
+        failing = [r.name for r in ev_opt.requirements if not r.passed]
+        text = f"no feasible design found ({statuses}); least-violating start fails {', '.join(failing)}"
+        fixed = [d.split(" = ")[0] for d in ev_opt.diagnoses if "set at 0 Hz" in d]
+        if fixed:
+            text += f"; {', '.join(fixed)} set at 0 Hz by the masses and inertias, which no variable moves"
+    return {"verdict": verdict(text, best is not None),
+            "solver": {"build_time_s": problem.build_time_s,
                        "starts": [{"start": r.start, "status": r.status, "success": r.success, "feasible": r.feasible,
                                    "iterations": r.iterations, "exchange_rounds": r.exchange_rounds,
                                    "wall_time_s": r.wall_time_s} for r in results]},
@@ -139,7 +149,7 @@ def replot(out, run_info):
     return plot_convergence(pd.read_csv(out / "convergence.csv"), run_info, out)
 
 
-def _summary(study, problem, results, best, comparison, design_file):
+def _summary(study, problem, results, best, comparison, design_file, ev_base, ev_opt):
     o = study.options
     lines = [f"# Co-design: {study.name}", "",
              f"Objective: `{o['objective']}` ({OBJECTIVES[o['objective']].description}). Variables:", ""]
@@ -173,4 +183,7 @@ def _summary(study, problem, results, best, comparison, design_file):
               f"`{design_file}`" + ("" if best else " (it does NOT meet every requirement)") + ". Every reported "
               "optimum is re-verified with the exact checks (Hamiltonian band peaks, exact margins, closed-loop "
               "eigenvalues).", ""]
+    notes = [(study.design_path.name, d) for d in ev_base.diagnoses] + [(f"the {opt.replace('_', '-')} design", d)
+                                                                        for d in ev_opt.diagnoses]
+    lines += ["## Notes", "", *[f"- {who}: {d}." for who, d in notes], ""] if notes else []
     return "\n".join(lines)

@@ -23,7 +23,7 @@ from ..schema import Field, require_increasing
 from . import limits as L
 from .paper import paper_value
 from .evaluate import write_transmissibility
-from .report import progress, write_csv, write_json
+from .report import evaluation_verdict, progress, verdict, write_csv, write_json
 
 __all__ = ["array_summary"]
 
@@ -194,7 +194,8 @@ def run(study, out, quiet):
     write_json(ev.to_json_dict(), out / "evaluation.json")
     (out / "summary.md").write_text(_paper_summary(study, table, sens, metrics4, metrics5, ev))
     steps.close()
-    return {"feasible": ev.feasible}
+    text = evaluation_verdict(ev)["text"]
+    return {"feasible": ev.feasible, "verdict": verdict(f"figures reproduced; {text}")}
 
 
 def _paper_summary(study, table, sens, m4, m5, ev):

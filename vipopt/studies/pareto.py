@@ -31,7 +31,7 @@ from ..pareto import (EPSILON_QUANTITIES, dominated_count, epsilon_value, finite
 from ..plots import axis_label, new_figure
 from ..schema import Field, check_count
 from . import limits as L
-from .report import write_csv
+from .report import verdict, write_csv
 from .variables import parse_codesign_options
 
 __all__ = ["plot_pareto"]
@@ -235,6 +235,10 @@ def run(study, out, quiet):
                          "combined_points": len(both)}
     plot_pareto(table, meta, out, nsga)
     (out / "summary.md").write_text(_summary(study, table, meta, comparison, problem, eps_wall))
+    n_ok = sum(bool(b.feasible) for _, b, _ in front)
+    missing = [f"{lv:g}" for lv, b, _ in front if not b.feasible]
+    info["verdict"] = verdict(f"{n_ok} of {len(front)} levels feasible" + (f"; no feasible design at "
+                              f"{o['epsilon']} = {', '.join(missing)}" if missing else ""), not missing)
     return info
 
 

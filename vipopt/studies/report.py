@@ -28,7 +28,7 @@ from ..schema import read_text_file
 from ..sigint import deferred_sigint
 
 __all__ = ["results_directory", "write_csv", "write_json", "jsonable", "progress", "git_commit", "package_version", "requirements_from_json", "read_run_info",
-           "nonfinite_cells"]
+           "nonfinite_cells", "verdict", "evaluation_verdict"]
 
 
 #: Temporary siblings of ``root/<name>``: ``.<name>~tmp.<host>.<pid>.<random>`` while a run
@@ -247,6 +247,29 @@ def read_run_info(folder):
     if not isinstance(data, dict):
         raise DesignError("expected a JSON object", path)
     return data
+
+
+def verdict(text, feasible=None):
+    """The one-line outcome of a run, as run.json records it and ``vipopt run`` prints it.
+
+    Parameters
+    ----------
+    text : str
+        For example ``"optimum feasible, active: torque_deviation_rx"`` or ``"326 of 750 points
+        feasible"``.
+    feasible : bool or None
+        False when the study found no feasible design where it looked for one (a co-design, a
+        Pareto level) or its design fails (evaluate); ``vipopt run --fail-on-infeasible`` then
+        exits 1. None for studies that map, not decide (sweeps, boundaries, Monte Carlo).
+    """
+    return {"text": text, "feasible": feasible}
+
+
+def evaluation_verdict(ev):
+    """The verdict of one design's evaluation: feasible or the failing requirements, and the limiting one."""
+    failing = [r.name for r in ev.requirements if not r.passed]
+    head = "design feasible" if ev.feasible else f"design NOT feasible, fails {', '.join(failing)}"
+    return verdict(f"{head}; limiting: {ev.limiting_requirement}", ev.feasible)
 
 
 def nonfinite_cells(folder):

@@ -34,7 +34,7 @@ from ..structure import build_model
 from ..schema import Field, check_count
 from . import limits as L
 from .paper import paper_value
-from .report import write_csv
+from .report import verdict, write_csv
 
 __all__ = []
 
@@ -277,6 +277,10 @@ def run(study, out, quiet):
         write_csv(scaling, out / "scaling.csv")
         info["ratio"] = float(jv / jr)
     (out / "summary.md").write_text(_summary(study, results, jitter, jit, comparison, scaling))
+    text = "; ".join(f"{m}: jitter {info[m]['jitter_amplitude_rad_s']:.3g} rad/s" for m in results)
+    failed = [m for m, r in results.items() if not r.success]
+    info["verdict"] = verdict(text + (f"; ratio {info['ratio']:.3g}" if "ratio" in info else "")
+                              + (f"; FAILED: {', '.join(failed)}" if failed else ""), False if failed else None)
     return info
 
 

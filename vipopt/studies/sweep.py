@@ -27,7 +27,7 @@ from ..requirements import GROUPS, requirement_set
 from .axes import BACKEND_OPTIONS, check_backend, read_axis
 from ..schema import Field, check_count
 from . import limits as L
-from .report import requirements_from_json, write_csv
+from .report import requirements_from_json, verdict, write_csv
 
 __all__ = ["run_sweep", "plot_sweep", "base_values"]
 
@@ -223,7 +223,10 @@ def run(study, out, quiet):
             lines += ["", f"Feasible grid points along {axis_label(axes[0].parameter)}: {'; '.join(spans)} (grid "
                       "resolution; the `boundary` kind finds the edges exactly)."]
     (out / "summary.md").write_text("\n".join(lines) + "\n")
-    return {"points": len(table), "feasible_points": int(table["feasible"].sum()), **meta}
+    n_ok = int(table["feasible"].sum())
+    return {"points": len(table), "feasible_points": n_ok, **meta,
+            "verdict": verdict(f"{n_ok} of {len(table)} points feasible" if n_ok else
+                               f"none of {len(table)} points feasible")}
 
 
 def replot(out, run_info):

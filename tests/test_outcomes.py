@@ -1,0 +1,100 @@
+"""What a run tells its user (issue 13): the verdict line per study, --fail-on-infeasible, the
+limiting requirement, the frequency each value is set at, and the diagnoses of requirements no
+design variable can fix."""
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import vipopt
+from vipopt.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _study(tmp_path, kind, options, design="paper_design.toml", name="s"):
+    path = tmp_path / f"{name}.toml"
+    path.write_text(f'[study]\nkind = "{kind}"\ndesign = "{ROOT / "studies" / design}"\nname = "{name}"\n\n'
+                    f"[{kind}]\n{options}\n")
+    return path
+
+
+def test_run_prints_one_verdict_line_per_study_and_fail_on_infeasible_exits_1(tmp_path, capsys):
+    evaluate = _study(tmp_path, "evaluate", "points = 20", name="ev")
+    sweep = _study(tmp_path, "sweep", 'backend = "serial"\nx = { parameter = "strut_stiffness_n_per_m", min = 2.0e4, '
+                   "max = 2.0e6, points = 5 }", "chosen_design.toml", name="sw")
+    assert main(["run", str(evaluate), str(sweep), "--results-dir", str(tmp_path / "r"), "--quiet"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0] == (f"ev: design NOT feasible, fails torque_deviation_rz; limiting: torque_deviation_rz; "
+                      f"wrote {tmp_path / 'r' / 'ev'}/")
+    n_ok = int(__import__("pandas").read_csv(tmp_path / "r" / "sw" / "sweep.csv")["feasible"].sum())
+    assert out[1].startswith(f"sw: {n_ok} of 5 points feasible; wrote ")
+    # the paper design fails torque_deviation_rz: with the flag the run says so and exits 1
+    assert main(["run", str(evaluate), "--results-dir", str(tmp_path / "r"), "--quiet", "--fail-on-infeasible"]) == 1
+    err = capsys.readouterr().err
+    assert err == "vipopt: no feasible design in ev (--fail-on-infeasible)\n"
+    chosen = _study(tmp_path, "evaluate", "points = 20", "chosen_design.toml", name="ok")
+    assert main(["run", str(chosen), "--results-dir", str(tmp_path / "r"), "--quiet", "--fail-on-infeasible"]) == 0
+    run = json.loads((tmp_path / "r" / "ok" / "run.json").read_text())
+    assert run["verdict"]["feasible"] is True and run["verdict"]["text"].startswith("design feasible; limiting: ")
+
+
+def test_json_names_the_limiting_requirement_and_where_each_value_is_set(capsys):
+    assert main(["evaluate", str(ROOT / "studies" / "paper_design.toml"), "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    rows = {r["name"]: r for r in data["requirements"]}
+    assert rows["torque_deviation_rz"]["at_hz"] == pytest.approx(1.2219, abs=1e-3)  # the array mode
+    assert rows["isolation_x"]["at_hz"] == 100.0 and rows["isolation_x"]["unit"] == "1"
+    assert rows["gain_margin_y"]["unit"] == "dB"
+    # the smallest slack relative to its limit: rz fails by 0.115 of 0.1
+    relative = {n: r["slack"] / abs(r["upper"] if r["upper"] is not None else r["lower"])
+                for n, r in rows.items() if n != "closed_loop_spectral_abscissa"}
+    assert data["limiting_requirement"] == min(relative, key=relative.get) == "torque_deviation_rz"
+
+
+def _heavy_payload(factor):
+    d = vipopt.paper_design()
+    return d.replace(payload=dataclasses.replace(d.payload, mass_kg=d.payload.mass_kg * factor))
+
+
+def test_a_torque_requirement_set_at_0_hz_is_diagnosed_and_no_strut_or_array_setting_moves_it():
+    ev = vipopt.evaluate(_heavy_payload(3.0))
+    rx = {r.name: r for r in ev.requirements}["torque_deviation_rx"]
+    assert not rx.passed
+    notes = [d for d in ev.diagnoses if d.startswith("torque_deviation_rx")]
+    assert len(notes) == 1 and "set at 0 Hz" in notes[0] and "248.4 kg" in notes[0]
+    # the claim the note makes: the value is the same whatever the struts and arrays
+    for k, c, f0, zeta in [(2e4, 50.0, 0.3, 0.02), (2e6, 5e3, 3.0, 0.001)]:
+        d = _heavy_payload(3.0).with_struts(k, c).with_arrays(fundamental_hz=f0, damping_ratio=zeta)
+        G0 = vipopt.frequency_response(vipopt.build_model(d), [0.0])[0]
+        assert abs(abs(G0[3, 3]) - 1) == pytest.approx(rx.value, rel=1e-9)
+    # a requirement set by an array mode (the paper's rz at 1.22 Hz) is not diagnosed so
+    assert not any(d.startswith("torque_deviation_rz") for d in vipopt.evaluate(vipopt.paper_design()).diagnoses)
+
+
+def test_an_unstable_loop_names_its_axis_and_pole_and_the_paper_gains():
+    d = vipopt.paper_design()
+    # the issue's user: a 500 kg bus, two arrays at 0.4 Hz, 80 kN/m and 300 N s/m struts, the paper's gains
+    d = d.replace(bus=dataclasses.replace(d.bus, mass_kg=500.0, inertia_kg_m2=d.bus.inertia_kg_m2 * 500 / 1120.75),
+                  arrays=d.arrays[:2]).with_struts(8e4, 300.0).with_arrays(fundamental_hz=0.4)
+    ev = vipopt.evaluate(d)
+    assert not ev.closed_loop_stable
+    note = next(x for x in ev.diagnoses if x.startswith("the closed loop is unstable"))
+    assert "the controller gains are the paper's defaults" in note
+    lam = vipopt.AttitudeLoop(d).closed_loop_eigenvalues()
+    worst = lam[np.argmax(lam.real)]
+    assert f"pole {worst.real:.4g}" in note
+    # with other gains the note leaves the paper out
+    c = dataclasses.replace(d.controller, proportional_gain_n_m_per_rad=np.full(3, 2100.0))
+    ev2 = vipopt.evaluate(d.replace(controller=c))
+    assert all("paper's defaults" not in x for x in ev2.diagnoses)
+
+
+def test_a_slow_stable_pole_is_remarked_on():
+    ev = vipopt.evaluate(vipopt.paper_design())
+    a = {r.name: r.value for r in ev.requirements}["closed_loop_spectral_abscissa"]
+    assert -1e-3 < a < 0
+    assert any(f"time constant of {-1 / a / 3600:.2g} h" in x for x in ev.diagnoses)
