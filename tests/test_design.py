@@ -150,7 +150,7 @@ def test_array_checks_in_code():
                      "[arrays] mode_kinds", "not both")
     _refused_in_code(lambda: dataclasses.replace(a, mode_kinds=None, modal_momentum_sqrt_kg=P),
                      "[arrays] modal_angular_momentum_sqrt_kg_m", "only one of them")
-    _refused_in_code(lambda: dataclasses.replace(a, mode_kinds=None), "[arrays] mode_kinds", "found nothing")
+    assert dataclasses.replace(a, mode_kinds=None).mode_kinds == ("bending", "torsion", "bending")  # issue 13: defaults
     _refused_in_code(lambda: SolarArray(mode_kinds=None, modal_momentum_sqrt_kg=np.zeros((3, 2)),
                                         modal_angular_momentum_sqrt_kg_m=np.zeros((3, 2))),
                      "[arrays] modal_momentum_sqrt_kg", "a 3 x 3 matrix")

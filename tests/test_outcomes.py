@@ -98,3 +98,54 @@ def test_a_slow_stable_pole_is_remarked_on():
     a = {r.name: r.value for r in ev.requirements}["closed_loop_spectral_abscissa"]
     assert -1e-3 < a < 0
     assert any(f"time constant of {-1 / a / 3600:.2g} h" in x for x in ev.diagnoses)
+
+
+def test_python_api_errors_are_design_errors_with_a_suggestion():
+    d = vipopt.paper_design()
+    with pytest.raises(vipopt.DesignError, match=r"found 'array_damping' \(did you mean 'array_damping_ratio'\?\)"):
+        vipopt.evaluate_points(d, ["array_damping"], [[0.01]])  # was ValueError: not enough values to unpack
+    with pytest.raises(vipopt.DesignError, match=r"did you mean 'payload.mass_kg'"):
+        vipopt.apply_parameters(d, {"payload.masss_kg": 80.0})  # was AttributeError
+    with pytest.raises(vipopt.DesignError, match=r"expected points of shape \(n, 1\)"):
+        vipopt.evaluate_points(d, ["payload.mass_kg"], [[80.0, 1.0]])
+    # a design-file alias is the batch parameter it names
+    assert np.all(vipopt.apply_parameters(d, {"struts.stiffness_n_per_m": 1e5}).struts.stiffness_n_per_m == 1e5)
+
+
+def _arrays_text(frequencies="[0.4]", kinds=True, placed=True, count=2):
+    text = (ROOT / "studies" / "paper_design.toml").read_text()
+    head, *arrays = text.split("[[arrays]]")
+    tail = arrays[-1][arrays[-1].index("[controller]"):]
+    one = arrays[0][:arrays[0].index("[controller]")] if "[controller]" in arrays[0] else arrays[0]
+    import re
+
+    one = re.sub(r"frequencies_hz = .*\n", f"frequencies_hz = {frequencies}\n", one)
+    one = re.sub(r"damping_ratio = .*\n", "damping_ratio = 0.01\n", one)
+    if not kinds:
+        one = re.sub(r"mode_kinds = .*\n", "", one)
+    if not placed:
+        one = re.sub(r"position_m = .*\n", "", one)
+        one = re.sub(r"rotation = \[\n(.*\n){3}\]\n", "", one)
+    return head + "".join("[[arrays]]" + one for _ in range(count)) + tail
+
+
+def test_mode_kinds_default_for_any_number_of_modes(tmp_path):
+    """frequencies_hz = [0.4] without mode_kinds failed with 'expected one kind per mode (1) ... found nothing'."""
+    path = tmp_path / "d.toml"
+    path.write_text(_arrays_text("[0.4, 1.1, 2.5, 3.3, 5.0]", kinds=False))
+    d = vipopt.load_design(path)
+    assert d.arrays[0].mode_kinds == ("bending", "torsion", "bending", "torsion", "bending")
+    assert vipopt.default_mode_kinds(3) == vipopt.paper_design().arrays[0].mode_kinds
+    assert vipopt.SolarArray(frequencies_hz=[0.4], damping_ratio=[0.01]).mode_kinds == ("bending",)
+
+
+def test_arrays_without_a_place_are_refused_unless_they_are_the_papers_three(tmp_path, capsys):
+    """Two [[arrays]] without position_m and rotation took the paper's first two slots (90 and 210 deg)."""
+    path = tmp_path / "d.toml"
+    path.write_text(_arrays_text(kinds=False, placed=False, count=2))
+    assert main(["check", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "[arrays[0]] position_m: expected position_m and rotation for each array" in err
+    path.write_text(_arrays_text(kinds=False, placed=False, count=3))  # the paper's layout: its slots are the defaults
+    assert [tuple(a.position_m) for a in vipopt.load_design(path).arrays] == \
+        [tuple(a.position_m) for a in vipopt.paper_design().arrays]

@@ -37,6 +37,7 @@ _PUBLIC = {
     "Certificate": "certify", "certify_design": "certify", "AXES": "design", "DIRECTIONS": "design",
     "Bus": "design", "CmgCluster": "design", "Controller": "design", "Design": "design", "Payload": "design",
     "Requirements": "design", "SolarArray": "design", "Struts": "design", "paper_design": "design",
+    "default_mode_kinds": "design",
     "design_to_toml": "design_io", "load_design": "design_io", "DesignError": "errors", "VipoptError": "errors",
     "AttitudeLoop": "margins", "AxisMargins": "margins", "stability_margins": "margins", "OBJECTIVES": "optimize",
     "VARIABLES": "optimize", "CoDesignProblem": "optimize", "DesignVariable": "optimize",
@@ -70,7 +71,7 @@ def __dir__():
 
 __all__ = [
     "AXES", "DIRECTIONS", "Bus", "CmgCluster", "Controller", "Design", "Payload", "Requirements", "SolarArray",
-    "Struts", "design_to_toml", "load_design", "paper_design", "DesignError", "VipoptError",
+    "Struts", "default_mode_kinds", "design_to_toml", "load_design", "paper_design", "DesignError", "VipoptError",
     "GROUPS", "Requirement", "requirement_set", "Evaluation", "RequirementResult", "evaluate",
     "frequency_response", "StructuralModel", "build_model", "corner_frequencies", "isolation_peaks",
     "modal_frequencies", "torque_deviations", "AttitudeLoop", "AxisMargins", "stability_margins", "Certificate", "certify_design",

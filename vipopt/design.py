@@ -31,6 +31,7 @@ __all__ = [
     "Payload",
     "Bus",
     "SolarArray",
+    "default_mode_kinds",
     "Controller",
     "Requirements",
     "CmgCluster",
@@ -212,6 +213,13 @@ class Bus:
         _vector3(self, "bus", "base_platform_offset_m")
 
 
+def default_mode_kinds(count):
+    """Mode kinds of a cantilevered panel when none are given: bending and torsion alternating,
+    bending first, so three modes are the paper's bending, torsion, bending (Table 1) and the n-th
+    bending mode takes the n-th Euler-Bernoulli cantilever shape (:mod:`vipopt.arrays`)."""
+    return tuple("bending" if i % 2 == 0 else "torsion" for i in range(count))
+
+
 @dataclass(frozen=True)
 class SolarArray:
     """One flexible solar array in hybrid coordinates (Eqs. 2-4, 8).
@@ -235,7 +243,8 @@ class SolarArray:
     damping_ratio : ndarray, shape (m,)
         Modal damping ratios.
     mode_kinds : tuple of str or None
-        ``"bending"`` (out of plane, along the array x axis) or ``"torsion"`` (about the span).
+        ``"bending"`` (out of plane, along the array x axis) or ``"torsion"`` (about the span);
+        None takes :func:`default_mode_kinds` unless the modal matrices are given.
     modal_momentum_sqrt_kg : ndarray, shape (3, m) or None
         P_f in the array frame (kg^0.5).
     modal_angular_momentum_sqrt_kg_m : ndarray, shape (3, m) or None
@@ -249,7 +258,7 @@ class SolarArray:
     rotation: np.ndarray = field(default_factory=lambda: np.eye(3))
     frequencies_hz: np.ndarray = field(default_factory=lambda: np.array([1.02, 4.86, 6.35]))
     damping_ratio: np.ndarray = field(default_factory=lambda: np.full(3, PAPER_ARRAY_DAMPING_RATIO))
-    mode_kinds: tuple | None = ("bending", "torsion", "bending")
+    mode_kinds: tuple | None = None
     modal_momentum_sqrt_kg: np.ndarray | None = None
     modal_angular_momentum_sqrt_kg_m: np.ndarray | None = None
 
@@ -278,7 +287,7 @@ class SolarArray:
             return
         key, allowed = _key(s, "mode_kinds"), ", ".join(MODE_KINDS)
         if kinds is None:
-            schema.fail(key, f"one kind per mode ({m}) from {allowed}", "nothing", described=True)
+            kinds = default_mode_kinds(m)
         if not isinstance(kinds, (list, tuple)) or not all(isinstance(k, str) for k in kinds):
             schema.fail(key, f"a list of mode kinds from {allowed}", kinds)
         bad = [k for k in kinds if k not in MODE_KINDS]

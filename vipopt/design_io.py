@@ -187,6 +187,14 @@ def design_from_dict(data, source="<design>"):
     if not isinstance(arrays_data, list):
         raise DesignError(f"expected an array of tables [[arrays]], found {schema.fmt(arrays_data)}", source,
                           "[arrays]")
+    if len(arrays_data) != len(base.arrays):
+        for j, entry in enumerate(arrays_data):
+            missing = [k for k in ("position_m", "rotation") if isinstance(entry, dict) and k not in entry]
+            if missing:
+                raise DesignError(f"expected position_m and rotation for each array when there are not "
+                                  f"{len(base.arrays)} (the paper's slots at 90, 210 and 330 deg are the defaults "
+                                  f"of a {len(base.arrays)}-array design only), found no {missing[0]}", source,
+                                  f"[arrays[{j}]] {missing[0]}")
     arrays = tuple(_array(entry, j, base.arrays[j] if j < len(base.arrays) else SolarArray(), source)
                    for j, entry in enumerate(arrays_data))
     controller = section(Controller, "controller", {"axis": len(AXES)})

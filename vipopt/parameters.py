@@ -25,6 +25,7 @@ and a point that fails even there becomes a row whose ``status`` says why (its v
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import os
 from functools import partial
@@ -50,12 +51,17 @@ _SCALAR_KINDS = ("number", "per_strut", "per_axis", "per_mode_or_scalar")
 
 def parameter_names():
     """Every parameter name a sweep or a boundary accepts."""
+    return list(_parameter_names())
+
+
+@functools.lru_cache(maxsize=1)
+def _parameter_names():
     names = list(BATCH_PARAMETERS)
     for section, fields in SCHEMA.items():
         for f in fields:
             if f.kind in _SCALAR_KINDS:
                 names.append(f"{section}.{f.name}")
-    return names
+    return tuple(names)
 
 
 #: Design-file keys that are the same quantity as a batch parameter.
@@ -66,9 +72,13 @@ ALIASES = {"struts.stiffness_n_per_m": "strut_stiffness_n_per_m",
 
 def check_parameter(name, source, key):
     """The canonical name of a parameter; an unknown name is refused with one line."""
-    if not isinstance(name, str) or name not in parameter_names():
-        raise DesignError(f"expected a design parameter from {', '.join(parameter_names())}, found {name!r}",
-                          source, key)
+    if not isinstance(name, str) or name not in _parameter_names():
+        import difflib
+
+        close = difflib.get_close_matches(name, _parameter_names(), 1) if isinstance(name, str) else []
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise DesignError(f"expected a design parameter, found {schema.fmt(name)}{hint}; the parameters are "
+                          f"{', '.join(_parameter_names())}", source, key)
     return ALIASES.get(name, name)
 
 
@@ -119,6 +129,7 @@ def apply_parameters(design, values, source="<parameters>"):
         return dataclasses.replace(obj, **{k: np.full(np.shape(getattr(obj, k)), float(v))
                                            if np.ndim(getattr(obj, k)) else float(v) for k, v in keys.items()})
 
+    values = {check_parameter(name, source, "parameter"): value for name, value in values.items()}
     changes = {}
     for name, value in values.items():
         if name not in BATCH_PARAMETERS:
@@ -308,8 +319,15 @@ def evaluate_points(base, names, points, source="<points>", backend="processes",
         (``slack_`` prefix) and whether it passes (``pass_`` prefix), ``feasible``, and
         ``status`` (``"ok"``, ``"invalid: ..."`` or ``"failed: ..."``; values are NaN unless ok).
     """
-    points = np.atleast_2d(np.asarray(points, float))
-    names = list(names)
+    names = [check_parameter(n, source, "names") for n in ([names] if isinstance(names, str) else names)]
+    try:
+        points = np.atleast_2d(np.asarray(points, float))
+    except (TypeError, ValueError):
+        raise DesignError(f"expected points as an array of numbers, found {schema.fmt(points)}", source,
+                          "points") from None
+    if points.ndim != 2 or points.shape[1] != len(names):
+        raise DesignError(f"expected points of shape (n, {len(names)}), one value per name, found shape "
+                          f"{points.shape}", source, "points")
     chunks = [points[s:s + chunk] for s in range(0, len(points), chunk)]
     parts = map_chunks(partial(_evaluate_chunk, base, names, source), chunks, backend, workers,
                        scheduler_address, quiet, desc)
