@@ -169,3 +169,23 @@ def test_plot_warns_about_nan_or_inf_cells_the_run_did_not_write(folder, capsys)
     assert code == 0
     assert err.count("\n") == 1 and err.startswith("vipopt: warning: ") and "sweep.csv: " in err
     assert f"{int((~np.isfinite(table.select_dtypes('number').to_numpy(float))).sum())} cells are NaN or infinite" in err
+
+
+def _one_array_of(n_modes):
+    return vipopt.paper_design().replace(arrays=(vipopt.SolarArray(frequencies_hz=np.geomspace(1.02, 900.0, n_modes),
+                                                                   damping_ratio=0.007),))
+
+
+def test_more_array_modes_than_the_limit_are_refused_up_front():
+    """One array of 200 modes 'never finished' for the issue's reporter; it answers (below, slow), and a
+    larger model is refused at once with the limit and the time it would take."""
+    with pytest.raises(DesignError, match=r"\[arrays\] frequencies_hz: expected at most 300 array modes in all .* "
+                                          r"300 about 12 minutes\), found 301"):
+        _one_array_of(301)
+
+
+@pytest.mark.slow
+def test_one_array_of_200_modes_answers():
+    """3 min 25 s for vipopt check on the reference machine."""
+    ev = vipopt.evaluate(_one_array_of(200))
+    assert len(ev.natural_frequencies_hz) >= 200 and all(np.isfinite(r.value) for r in ev.requirements[:9])

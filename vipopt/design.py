@@ -213,6 +213,11 @@ class Bus:
         _vector3(self, "bus", "base_platform_offset_m")
 
 
+#: Most array modes of a design (all arrays together). One array of 200 modes from 1 to 900 Hz
+#: took 3 min 25 s for ``vipopt check`` on the 2-core reference machine (docs: README "Limits").
+MAX_ARRAY_MODES = 300
+
+
 def default_mode_kinds(count):
     """Mode kinds of a cantilevered panel when none are given: bending and torsion alternating,
     bending first, so three modes are the paper's bending, torsion, bending (Table 1) and the n-th
@@ -573,6 +578,12 @@ class Design:
     def __post_init__(self):
         if not isinstance(self.arrays, tuple):
             _set(self, "arrays", tuple(self.arrays))
+        modes = sum(len(np.atleast_1d(a.frequencies_hz)) for a in self.arrays)
+        if modes > MAX_ARRAY_MODES:
+            schema.fail("[arrays] frequencies_hz", f"at most {MAX_ARRAY_MODES} array modes in all (the exact "
+                        "analyses grow with the cube of the model: one array of 200 modes takes about 3.5 minutes "
+                        f"to check, {MAX_ARRAY_MODES} about {3.5 * (MAX_ARRAY_MODES / 200) ** 3:.0f} minutes)",
+                        f"{modes}", described=True)
         key = _cross_check_key(self)
         if key not in _CROSS_CHECKED:
             check_mass_matrix(self)
