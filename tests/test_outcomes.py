@@ -149,3 +149,45 @@ def test_arrays_without_a_place_are_refused_unless_they_are_the_papers_three(tmp
     path.write_text(_arrays_text(kinds=False, placed=False, count=3))  # the paper's layout: its slots are the defaults
     assert [tuple(a.position_m) for a in vipopt.load_design(path).arrays] == \
         [tuple(a.position_m) for a in vipopt.paper_design().arrays]
+
+
+def test_version_kinds_and_per_command_examples(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--version"])
+    assert exit_info.value.code == 0 and capsys.readouterr().out == f"vipopt {vipopt.__version__}\n"
+    assert main(["kinds"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert [line.split()[0] for line in lines] == list(vipopt.studies.KINDS)
+    assert main(["kinds", "montecarlo"]) == 0
+    text = capsys.readouterr().out
+    for f in vipopt.studies.KINDS["montecarlo"].options:
+        assert f"  {f.name} " in text and f.doc in text, f.name
+    assert "samples" in text and "at most 1,000,000" in text
+    assert main(["kinds", "nope"]) == 2 and "expected a study kind" in capsys.readouterr().err
+    for command in ("run", "check", "kinds", "show"):
+        with pytest.raises(SystemExit):
+            main([command, "--help"])
+        assert f"vipopt {command} " in capsys.readouterr().out.split("examples:")[1]
+
+
+def test_readme_option_tables_are_the_generated_ones():
+    from vipopt.studies.reference import markdown_reference
+
+    text = (ROOT / "README.md").read_text()
+    inside = text.split("<!-- options:begin -->\n")[1].split("<!-- options:end -->")[0]
+    assert inside == markdown_reference(), "run: vipopt kinds --markdown, and paste it between the markers"
+    assert all(f.doc for k in vipopt.studies.KINDS.values() for f in k.options)
+
+
+def test_show_writes_every_default_as_toml_that_loads_back_to_the_same_design(tmp_path, capsys):
+    assert main(["show", str(ROOT / "studies" / "chosen_design.toml")]) == 0
+    first = capsys.readouterr().out
+    (tmp_path / "shown.toml").write_text(first)
+    assert main(["show", str(tmp_path / "shown.toml")]) == 0
+    second = capsys.readouterr().out
+    assert first.split("\n", 1)[1] == second.split("\n", 1)[1]  # all but the header line
+    a, b = vipopt.load_design(ROOT / "studies" / "chosen_design.toml"), vipopt.load_design(tmp_path / "shown.toml")
+    assert vipopt.design_to_toml(a) == vipopt.design_to_toml(b)
+    assert vipopt.evaluate(a).values() == vipopt.evaluate(b).values()
+    # a minimal file: the defaults are written out, [cmg] included
+    assert "[cmg]" in first and "mode_kinds" in first

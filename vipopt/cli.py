@@ -20,16 +20,11 @@ __all__ = ["main"]
 EXAMPLES = """\
 examples:
   vipopt run studies/paper_reproduction.toml        reproduce the paper's figures into results/
-  vipopt run studies/sweep_*.toml --results-dir /tmp/r   run several studies elsewhere
   vipopt evaluate studies/paper_design.toml         requirement table and modes of a design
-  vipopt evaluate studies/paper_design.toml --json  the same as one JSON object
-  vipopt check studies/paper_design.toml            exit 0 if every requirement holds, else 1
-  vipopt certify studies/paper_design.toml          KYP proof of |G_ii| <= 0.1 for f >= 100 Hz
-  vipopt run studies/sweep_array_frequency_damping.toml --quiet   2-D feasibility map, no progress bars
-  vipopt run studies/pareto_isolation_gain_margin.toml            Pareto front (IPOPT) against NSGA-II
-  vipopt run studies/time_domain.toml               Figs. 7-8: attitude-rate jitter with and without the VIP
   vipopt check studies/chosen_design.toml           the CI feasibility gate of the chosen design
-  vipopt plot results/sweep_strut_stiffness         redraw a study's figures from its CSV files
+  vipopt kinds                                      the study kinds; vipopt kinds KIND: their options
+  vipopt show studies/paper_design.toml             a design with every default written out
+  vipopt COMMAND --help                             a command's options and examples
 """
 
 
@@ -189,12 +184,58 @@ def _cmd_plot(args):
     return 0
 
 
+def _setup_kinds(p):
+    p.add_argument("kind", nargs="?", metavar="KIND", help="a study kind: list its options")
+    p.add_argument("--markdown", action="store_true", help="every kind's options as Markdown tables (README)")
+
+
+def _cmd_kinds(args):
+    from .studies import KINDS
+    from .studies.reference import kind_text, kinds_text, markdown_reference
+
+    if args.markdown:
+        print(markdown_reference(), end="")
+    elif args.kind is None:
+        print(kinds_text())
+    elif args.kind not in KINDS:
+        raise DesignError(f"expected a study kind from {', '.join(KINDS)}, found {args.kind!r}", None, "KIND")
+    else:
+        print(kind_text(args.kind))
+    return 0
+
+
+def _cmd_show(args):
+    from .design_io import design_to_toml, load_design
+
+    print(design_to_toml(load_design(args.design), f"# {args.design}, every default written out (vipopt show)"),
+          end="")
+    return 0
+
+
+#: Subcommand: (setup, run, one-line help, examples).
 COMMANDS = {
-    "run": (_setup_run, _cmd_run, "run study files and write results/<study>/"),
-    "evaluate": (_setup_evaluate, _cmd_evaluate, "evaluate one design file"),
-    "check": (_setup_design, _cmd_check, "check a design against its requirements (exit 0/1/2)"),
-    "certify": (_setup_certify, _cmd_certify, "prove the isolation requirement over the whole band (KYP LMI)"),
-    "plot": (_setup_plot, _cmd_plot, "redraw the figures of results folders from their CSV files"),
+    "run": (_setup_run, _cmd_run, "run study files and write results/<study>/", """\
+  vipopt run studies/paper_reproduction.toml        reproduce the paper's figures into results/
+  vipopt run studies/sweep_*.toml --results-dir /tmp/r   several studies, elsewhere
+  vipopt run studies/codesign.toml --fail-on-infeasible  exit 1 if no feasible optimum is found
+  vipopt run studies/sweep_array_frequency_damping.toml --quiet   no progress output
+  (vipopt kinds lists the study kinds; vipopt kinds sweep lists the options of one)"""),
+    "evaluate": (_setup_evaluate, _cmd_evaluate, "evaluate one design file", """\
+  vipopt evaluate studies/paper_design.toml         modes, corners, margins and the requirement table
+  vipopt evaluate studies/paper_design.toml --json  the same as one JSON object"""),
+    "check": (_setup_design, _cmd_check, "check a design against its requirements (exit 0/1/2)", """\
+  vipopt check studies/chosen_design.toml           the CI feasibility gate: exit 0 if every requirement holds"""),
+    "certify": (_setup_certify, _cmd_certify, "prove the isolation requirement over the whole band (KYP LMI)", """\
+  vipopt certify studies/paper_design.toml          KYP proof of |G_ii| <= 0.1 for f >= 100 Hz
+  vipopt certify studies/paper_design.toml --direction rz --json"""),
+    "plot": (_setup_plot, _cmd_plot, "redraw the figures of results folders from their CSV files", """\
+  vipopt plot results/sweep_strut_stiffness         redraw a study's figures from its CSV files"""),
+    "kinds": (_setup_kinds, _cmd_kinds, "list the study kinds, or the options of one", """\
+  vipopt kinds                                      every kind, one line each
+  vipopt kinds boundary                             the keys of [study] and [boundary]: type, default, unit
+  vipopt kinds --markdown                           every kind's options as Markdown (README)"""),
+    "show": (_setup_design, _cmd_show, "print a design with every default filled in, as TOML", """\
+  vipopt show studies/paper_design.toml > my_design.toml   a complete design file to edit"""),
 }
 
 
@@ -208,12 +249,22 @@ def build_parser():
     parser = _Parser(prog="vipopt", description="Design-space optimisation of a passive vibration "
                      "isolation platform for CMGs on a satellite with flexible solar arrays.",
                      epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--version", action="version", version=f"vipopt {_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    for name, (setup, _run, help_text) in COMMANDS.items():
-        p = sub.add_parser(name, help=help_text, description=help_text, epilog=EXAMPLES,
+    for name, (setup, _run, help_text, examples) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text, epilog="examples:\n" + examples,
                            formatter_class=argparse.RawDescriptionHelpFormatter)
         setup(p)
     return parser
+
+
+def _version():
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("vipopt")
+    except PackageNotFoundError:
+        return "unknown (not installed)"
 
 
 def _linalg_error():

@@ -21,7 +21,7 @@ import numpy as np
 
 from .errors import DesignError
 
-__all__ = ["Field", "Cost", "check_count", "NO_DEFAULT", "UNIT_SUFFIXES", "CHECKS", "fmt", "fail", "located", "unit_stem", "number",
+__all__ = ["Field", "Cost", "check_count", "NO_DEFAULT", "UNIT_SUFFIXES", "CHECKS", "fmt", "fail", "located", "unit_stem", "unit_of", "number",
            "array", "values", "number_list", "vector3", "matrix3", "rows", "string", "strings", "check_values",
            "check_maximum", "read_value", "read_table", "path_text", "read_text_file", "read_toml_file",
            "require_increasing", "MAX_MAGNITUDE", "MAX_FILE_BYTES"]
@@ -128,6 +128,8 @@ class Field:
     cost : Cost, optional
         What one unit of an ``"int"`` count costs; a count above ``maximum`` is then refused
         with the time and memory it would need (:func:`check_count`).
+    doc : str
+        One sentence for ``vipopt kinds KIND`` and the README's option tables.
     """
 
     name: str
@@ -138,6 +140,7 @@ class Field:
     maximum: float = math.inf
     item: str = ""
     cost: Cost | None = None
+    doc: str = ""
 
     @property
     def per_item(self):
@@ -152,6 +155,22 @@ UNIT_SUFFIXES = (
     "lb", "in", "ft", "khz", "rad", "n_m", "n", "kg_mm2", "g_cm2", "rpm",
 )
 _SUFFIXES_LONGEST_FIRST = sorted(UNIT_SUFFIXES, key=len, reverse=True)
+
+
+#: Unit of a key's suffix, as written in tables (``"1"``: dimensionless).
+_UNIT_TEXT = {"n_per_m": "N/m", "n_s_per_m": "N s/m", "kg_m2": "kg m^2", "kg": "kg", "m": "m", "hz": "Hz", "db": "dB",
+              "deg": "deg", "sqrt_kg": "kg^0.5", "sqrt_kg_m": "kg^0.5 m", "n_m_per_rad": "N m/rad",
+              "n_m_per_rad_s": "N m/(rad s)", "n_m_s_per_rad": "N m s/rad", "rad_s": "rad/s", "s": "s", "rad": "rad",
+              "n_m": "N m", "n": "N", "rpm": "rpm"}
+
+
+def unit_of(field):
+    """The unit of a :class:`Field` from its key's suffix: ``"Hz"``, ``"1"`` for a number without
+    a unit suffix, ``""`` for strings, tables and flags."""
+    for suffix in _SUFFIXES_LONGEST_FIRST:
+        if field.name.endswith("_" + suffix) and suffix in _UNIT_TEXT:
+            return _UNIT_TEXT[suffix]
+    return "1" if field.kind in ("number", "numbers", "list", "array") or field.per_item else ""
 
 
 def unit_stem(key):

@@ -49,19 +49,31 @@ def _fundamental_hz(design):
 
 
 OPTIONS = (
-    Field("fig6_damping_min", "number", 1e-4, "unit_interval"),
-    Field("fig6_damping_max", "number", 0.02, "unit_interval"),
-    Field("fig6_points", "int", 41, "positive", maximum=L.MAX_DAMPING_CURVE_POINTS, cost=L.DAMPING_CURVE_POINT),
-    Field("threshold_fundamentals_hz", "numbers", [1.02, 0.005, 0.05, 0.5, 1.0], "positive"),
-    Field("damping_search_min", "number", 1e-5, "unit_interval"),
-    Field("damping_search_max", "number", 0.5, "unit_interval"),
-    Field("map_fundamental_min_hz", "number", 0.005, "positive"),
-    Field("map_fundamental_max_hz", "number", 5.0, "positive"),
-    Field("map_damping_min", "number", 1e-4, "unit_interval"),
-    Field("map_damping_max", "number", 0.1, "unit_interval"),
-    Field("map_points", "int", 14, "positive"),  # its square is held to MAX_MAP_POINTS in parse
+    Field("fig6_damping_min", "number", 1e-4, "unit_interval",
+          doc='Smallest array damping ratio of the Fig. 6 gain-margin curve.'),
+    Field("fig6_damping_max", "number", 0.02, "unit_interval",
+          doc='Largest array damping ratio of the Fig. 6 curve.'),
+    Field("fig6_points", "int", 41, "positive", maximum=L.MAX_DAMPING_CURVE_POINTS, cost=L.DAMPING_CURVE_POINT,
+          doc='Damping ratios on the Fig. 6 curve (log-spaced).'),
+    Field("threshold_fundamentals_hz", "numbers", [1.02, 0.005, 0.05, 0.5, 1.0], "positive",
+          doc='Array fundamentals at which the damping threshold of the gain margin is found.'),
+    Field("damping_search_min", "number", 1e-5, "unit_interval",
+          doc='Lower end of the damping-ratio search for a threshold.'),
+    Field("damping_search_max", "number", 0.5, "unit_interval",
+          doc='Upper end of the damping-ratio search for a threshold.'),
+    Field("map_fundamental_min_hz", "number", 0.005, "positive",
+          doc='Lowest array fundamental of the feasibility map and boundary.'),
+    Field("map_fundamental_max_hz", "number", 5.0, "positive",
+          doc='Highest array fundamental of the feasibility map and boundary.'),
+    Field("map_damping_min", "number", 1e-4, "unit_interval",
+          doc='Smallest array damping ratio of the feasibility map.'),
+    Field("map_damping_max", "number", 0.1, "unit_interval",
+          doc='Largest array damping ratio of the feasibility map.'),
+    Field("map_points", "int", 14, "positive",
+          doc='Points per side of the feasibility map (it evaluates their square).'),  # square: MAX_MAP_POINTS
     Field("boundary_fundamentals", "int", 17, "positive", maximum=L.MAX_BOUNDARY_FUNDAMENTALS,
-          cost=L.BOUNDARY_FUNDAMENTAL),
+          cost=L.BOUNDARY_FUNDAMENTAL,
+                doc='Array fundamentals at which the stability and gain-margin boundary is traced.'),
 )
 
 

@@ -18,10 +18,12 @@ from . import limits as L
 __all__ = ["Axis", "read_axis", "BACKEND_OPTIONS", "check_backend", "MAX_POINTS"]
 
 BACKEND_OPTIONS = (
-    Field("backend", "string", "processes", choices=("serial", "processes", "dask")),
-    Field("workers", "int", 0, "nonnegative"),
-    Field("scheduler_address", "string", ""),
-    Field("chunk", "int", 32, "positive", maximum=L.MAX_CHUNK),
+    Field("backend", "string", "processes", choices=("serial", "processes", "dask"),
+          doc='Where points are evaluated: serial, local processes, or a dask.distributed cluster.'),
+    Field("workers", "int", 0, "nonnegative", doc='Local worker processes (0: one per core).'),
+    Field("scheduler_address", "string", "",
+          doc="Address of the dask scheduler, for example 'tcp://10.0.0.5:8786' (backend = 'dask')."),
+    Field("chunk", "int", 32, "positive", maximum=L.MAX_CHUNK, doc='Designs per worker task.'),
 )
 
 _AXIS_KEYS = ("parameter", "min", "max", "points", "scale", "values")

@@ -37,12 +37,18 @@ NAME = "boundary"
 HELP = "feasibility boundary traced by root-finding along a parameter"
 
 OPTIONS = (
-    Field("along", "table", None),
-    Field("search", "table", None),
-    Field("requirement", "string", "all"),
-    Field("find", "string", "min", choices=("min", "max")),
-    Field("scan_points", "int", 13, "positive", maximum=L.MAX_SCAN_POINTS, cost=L.DESIGN_EVALUATION),
-    Field("rtol", "number", 1e-5, "positive"),
+    Field("along", "table", None,
+          doc='Axis along which the boundary is traced: { parameter, min, max, points } or { parameter, values } (required).'),
+    Field("search", "table", None,
+          doc='Parameter searched at each along value: { parameter, min, max, scale } (required).'),
+    Field("requirement", "string", "all",
+          doc='What must hold: all, a group (isolation, torque, gain_margin, stability) or one requirement name.'),
+    Field("find", "string", "min", choices=("min", "max"),
+          doc='Which end of the feasible search range to report: its min or its max.'),
+    Field("scan_points", "int", 13, "positive", maximum=L.MAX_SCAN_POINTS, cost=L.DESIGN_EVALUATION,
+          doc='Scan points that bracket the last change of verdict before bisection.'),
+    Field("rtol", "number", 1e-5, "positive",
+          doc='Relative width of the bisection bracket at which the search stops.'),
 ) + BACKEND_OPTIONS
 
 

@@ -21,9 +21,12 @@ NAME = "evaluate"
 HELP = "requirements, modes and transmissibility of one design"
 
 OPTIONS = (
-    Field("freq_min_hz", "number", 1e-2, "positive"),
-    Field("freq_max_hz", "number", 1e3, "positive"),
-    Field("points", "int", 1500, "positive", maximum=L.MAX_FREQUENCY_POINTS, cost=L.FREQUENCY_POINT),
+    Field("freq_min_hz", "number", 1e-2, "positive",
+          doc='Lowest frequency of the transmissibility table and figure.'),
+    Field("freq_max_hz", "number", 1e3, "positive",
+          doc='Highest frequency of the transmissibility table and figure.'),
+    Field("points", "int", 1500, "positive", maximum=L.MAX_FREQUENCY_POINTS, cost=L.FREQUENCY_POINT,
+          doc='Log-spaced frequencies of the table, before refinement around each lightly damped mode.'),
 )
 
 

@@ -36,17 +36,25 @@ NAME = "montecarlo"
 HELP = "robustness to parameter scatter (probabilities, worst case)"
 
 OPTIONS = (
-    Field("samples", "int", 2000, "positive", maximum=L.MAX_DESIGN_EVALUATIONS, cost=L.DESIGN_EVALUATION),
-    Field("seed", "int", 0, "nonnegative", maximum=2 ** 63 - 1),
-    Field("array_frequency_rel_sigma", "number", 0.05, "nonnegative"),
-    Field("array_damping_rel_sigma", "number", 0.3, "nonnegative"),
-    Field("bus_inertia_rel_sigma", "number", 0.05, "nonnegative"),
-    Field("strut_stiffness_rel_tol", "number", 0.05, "unit_interval"),
-    Field("strut_damping_rel_tol", "number", 0.1, "unit_interval"),
-    Field("chunk", "int", 256, "positive", maximum=L.MAX_CHUNK),
-    Field("backend", "string", "processes", choices=("serial", "processes", "dask")),
-    Field("workers", "int", 0, "nonnegative"),
-    Field("scheduler_address", "string", ""),
+    Field("samples", "int", 2000, "positive", maximum=L.MAX_DESIGN_EVALUATIONS, cost=L.DESIGN_EVALUATION,
+          doc="Random designs around the study's design."),
+    Field("seed", "int", 0, "nonnegative", maximum=2 ** 63 - 1, doc='Seed of the samples.'),
+    Field("array_frequency_rel_sigma", "number", 0.05, "nonnegative",
+          doc="Log-normal relative sigma of the arrays' fundamental frequency."),
+    Field("array_damping_rel_sigma", "number", 0.3, "nonnegative",
+          doc="Log-normal relative sigma of the arrays' damping ratio."),
+    Field("bus_inertia_rel_sigma", "number", 0.05, "nonnegative",
+          doc="Relative sigma of the bus inertia, I' = S I S with S = diag(exp(sigma n / 2))."),
+    Field("strut_stiffness_rel_tol", "number", 0.05, "unit_interval",
+          doc="Uniform relative tolerance of each strut's stiffness."),
+    Field("strut_damping_rel_tol", "number", 0.1, "unit_interval",
+          doc="Uniform relative tolerance of each strut's damping."),
+    Field("chunk", "int", 256, "positive", maximum=L.MAX_CHUNK, doc='Samples per worker task.'),
+    Field("backend", "string", "processes", choices=("serial", "processes", "dask"),
+          doc='Where samples are evaluated: serial, local processes, or a dask.distributed cluster.'),
+    Field("workers", "int", 0, "nonnegative", doc='Local worker processes (0: one per core).'),
+    Field("scheduler_address", "string", "",
+          doc="Address of the dask scheduler, for example 'tcp://10.0.0.5:8786' (backend = 'dask')."),
 )
 
 

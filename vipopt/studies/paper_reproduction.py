@@ -44,12 +44,15 @@ def array_summary(design):
 
 
 OPTIONS = (
-    Field("fig4_array_fundamentals_hz", "numbers", [0.005, 0.05, 0.5, 1.0], "positive"),
-    Field("fig5_array_fundamental_hz", "number", 1.0, "positive"),
-    Field("fig5_array_damping_ratios", "numbers", [0.001, 0.0015, 0.007, 0.02, 0.05], "unit_interval"),
-    Field("freq_min_hz", "number", 1e-3, "positive"),
-    Field("freq_max_hz", "number", 1e3, "positive"),
-    Field("points", "int", 2500, "positive", maximum=L.MAX_FREQUENCY_POINTS, cost=L.FREQUENCY_POINT),
+    Field("fig4_array_fundamentals_hz", "numbers", [0.005, 0.05, 0.5, 1.0], "positive",
+          doc='Array fundamentals of the Fig. 4 curves.'),
+    Field("fig5_array_fundamental_hz", "number", 1.0, "positive", doc='Array fundamental of the Fig. 5 curves.'),
+    Field("fig5_array_damping_ratios", "numbers", [0.001, 0.0015, 0.007, 0.02, 0.05], "unit_interval",
+          doc='Array damping ratios of the Fig. 5 curves.'),
+    Field("freq_min_hz", "number", 1e-3, "positive", doc='Lowest frequency of the figures.'),
+    Field("freq_max_hz", "number", 1e3, "positive", doc='Highest frequency of the figures.'),
+    Field("points", "int", 2500, "positive", maximum=L.MAX_FREQUENCY_POINTS, cost=L.FREQUENCY_POINT,
+          doc='Log-spaced frequencies of each curve, before refinement around each lightly damped mode.'),
 )
 
 

@@ -42,16 +42,23 @@ NAME = "simulate"
 HELP = "time-domain attitude simulation with CMG imbalance, with and without the VIP (Figs. 7-8)"
 
 OPTIONS = (
-    Field("duration_s", "number", 100.0, "positive"),
-    Field("step_s", "number", 5e-4, "positive"),
-    Field("control_step_s", "number", 5e-3, "positive"),
-    Field("initial_attitude_deg", "numbers", [1.5, 1.5, 1.5]),
-    Field("jitter_window_s", "number", 10.0, "positive"),
-    Field("history_step_s", "number", 0.05, "positive"),
-    Field("fine_window_s", "number", 0.1, "positive"),
-    Field("mountings", "strings", ["rigid", "vip"], choices=MOUNTINGS),
-    Field("phase_samples", "int", 2000, "nonnegative", maximum=L.MAX_PHASE_SAMPLES, cost=L.PHASE_SAMPLE),
-    Field("seed", "int", 0, "nonnegative", maximum=2 ** 63 - 1),
+    Field("duration_s", "number", 100.0, "positive", doc='Simulated time of each mounting.'),
+    Field("step_s", "number", 5e-4, "positive",
+          doc='Output step of the bus rate (at least 8 per period of the highest CMG harmonic).'),
+    Field("control_step_s", "number", 5e-3, "positive",
+          doc='Step of the PID and the CMG steering (zero-order hold).'),
+    Field("initial_attitude_deg", "numbers", [1.5, 1.5, 1.5], doc='Initial roll, pitch and yaw of the bus.'),
+    Field("jitter_window_s", "number", 10.0, "positive",
+          doc='Final window over which the steady-state jitter is measured.'),
+    Field("history_step_s", "number", 0.05, "positive",
+          doc='Step of the history tables (a multiple of control_step_s).'),
+    Field("fine_window_s", "number", 0.1, "positive",
+          doc='Final window written at the full output step (steady_state_<mounting>.csv).'),
+    Field("mountings", "strings", ["rigid", "vip"], choices=MOUNTINGS,
+          doc='Which mountings to simulate: the payload rigidly mounted, on the VIP, or both.'),
+    Field("phase_samples", "int", 2000, "nonnegative", maximum=L.MAX_PHASE_SAMPLES, cost=L.PHASE_SAMPLE,
+          doc='Random rotor-phase samples of the jitter statistics (0: none).'),
+    Field("seed", "int", 0, "nonnegative", maximum=2 ** 63 - 1, doc='Seed of the phase samples.'),
 )
 
 

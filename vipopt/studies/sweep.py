@@ -34,7 +34,8 @@ __all__ = ["run_sweep", "plot_sweep", "base_values"]
 NAME = "sweep"
 HELP = "1-D and 2-D grids over design parameters with every requirement's slack"
 
-OPTIONS = (Field("x", "table", None), Field("y", "table", None)) + BACKEND_OPTIONS
+OPTIONS = (Field("x", "table", None,
+      doc='First axis: { parameter, min, max, points, scale } or { parameter, values = [...] } (required).'), Field("y", "table", None, doc='Optional second axis, as x; the sweep is then the x-by-y grid.')) + BACKEND_OPTIONS
 
 
 def parse(o, design, source, section):
