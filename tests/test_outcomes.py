@@ -191,3 +191,22 @@ def test_show_writes_every_default_as_toml_that_loads_back_to_the_same_design(tm
     assert vipopt.evaluate(a).values() == vipopt.evaluate(b).values()
     # a minimal file: the defaults are written out, [cmg] included
     assert "[cmg]" in first and "mode_kinds" in first
+
+
+def test_init_writes_a_design_and_a_study_of_every_kind_that_load_and_run(tmp_path, capsys):
+    folder = tmp_path / "mine"
+    assert main(["init", str(folder)]) == 0
+    assert sorted(p.stem for p in folder.glob("*.toml")) == sorted(["design", *vipopt.studies.KINDS])
+    for kind in vipopt.studies.KINDS:
+        study = vipopt.load_study(folder / f"{kind}.toml")  # every starter study is valid as written
+        assert study.kind == kind
+    text = (folder / "sweep.toml").read_text().replace('points = 21 }', 'points = 3 }\nbackend = "serial"')
+    (folder / "sweep.toml").write_text(text)
+    capsys.readouterr()
+    assert main(["run", str(folder / "evaluate.toml"), str(folder / "sweep.toml"), "--results-dir",
+                 str(tmp_path / "r"), "--quiet"]) == 0
+    assert (tmp_path / "r" / "sweep" / "sweep.csv").exists()
+    # a second init into the same folder writes nothing
+    before = {p: p.read_text() for p in folder.glob("*.toml")}
+    assert main(["init", str(folder)]) == 2
+    assert {p: p.read_text() for p in folder.glob("*.toml")} == before

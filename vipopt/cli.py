@@ -24,6 +24,7 @@ examples:
   vipopt check studies/chosen_design.toml           the CI feasibility gate of the chosen design
   vipopt kinds                                      the study kinds; vipopt kinds KIND: their options
   vipopt show studies/paper_design.toml             a design with every default written out
+  vipopt init my_isolator                           a design and a study of every kind to start from
   vipopt COMMAND --help                             a command's options and examples
 """
 
@@ -212,6 +213,27 @@ def _cmd_show(args):
     return 0
 
 
+def _setup_init(p):
+    p.add_argument("folder", metavar="DIR", help="folder to write design.toml and one study per kind into")
+
+
+def _cmd_init(args):
+    from .schema import path_text
+    from .studies.starter import write_starter
+
+    path_text(args.folder, "DIR", what="a folder path")
+    try:
+        files = write_starter(args.folder)
+    except FileExistsError as exc:
+        raise DesignError("expected a folder without starter files, found one (nothing was written)",
+                          str(exc), "DIR") from None
+    except OSError as exc:
+        raise DesignError(f"cannot write the starter files ({exc.strerror})", args.folder, "DIR") from None
+    print(f"wrote {', '.join(p.name for p in files)} into {args.folder}/; next: vipopt check "
+          f"{args.folder}/design.toml, then vipopt run {args.folder}/sweep.toml")
+    return 0
+
+
 #: Subcommand: (setup, run, one-line help, examples).
 COMMANDS = {
     "run": (_setup_run, _cmd_run, "run study files and write results/<study>/", """\
@@ -234,6 +256,8 @@ COMMANDS = {
   vipopt kinds                                      every kind, one line each
   vipopt kinds boundary                             the keys of [study] and [boundary]: type, default, unit
   vipopt kinds --markdown                           every kind's options as Markdown (README)"""),
+    "init": (_setup_init, _cmd_init, "write a commented design and a study of every kind to start from", """\
+  vipopt init my_isolator                           design.toml and evaluate.toml ... simulate.toml"""),
     "show": (_setup_design, _cmd_show, "print a design with every default filled in, as TOML", """\
   vipopt show studies/paper_design.toml > my_design.toml   a complete design file to edit"""),
 }
