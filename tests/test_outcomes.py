@@ -210,3 +210,23 @@ def test_init_writes_a_design_and_a_study_of_every_kind_that_load_and_run(tmp_pa
     before = {p: p.read_text() for p in folder.glob("*.toml")}
     assert main(["init", str(folder)]) == 2
     assert {p: p.read_text() for p in folder.glob("*.toml")} == before
+
+
+def test_modes_are_labelled_array_or_platform_and_an_unstable_loop_reads_the_same_everywhere(tmp_path, capsys):
+    from vipopt.analysis import mode_labels
+
+    d = vipopt.paper_design()
+    labels, share = mode_labels(vipopt.build_model(d))
+    assert labels == ["array"] * 9 + ["platform"] * 6  # three arrays of three modes, six strut modes
+    rigid = vipopt.build_model(d.without_array_flexibility())
+    assert mode_labels(rigid)[0] == ["platform"] * 6 and np.all(mode_labels(rigid)[1] == 0)
+    # the unstable user design: GM is -inf in the margins table and in the requirement rows
+    unstable = d.replace(bus=dataclasses.replace(d.bus, mass_kg=500.0, inertia_kg_m2=d.bus.inertia_kg_m2 * 500 / 1120.75),
+                         arrays=d.arrays[:2]).with_struts(8e4, 300.0).with_arrays(fundamental_hz=0.4)
+    (tmp_path / "u.toml").write_text(vipopt.design_to_toml(unstable))
+    assert main(["evaluate", str(tmp_path / "u.toml")]) == 0
+    out = capsys.readouterr().out
+    margins = out.split("bandwidth (Hz)\n")[1].split("\n\n")[0].splitlines()
+    assert [line.split()[1] for line in margins] == ["-inf"] * 3
+    rows = [line for line in out.splitlines() if line.startswith("gain_margin_")]
+    assert all(line.split()[1] == "-inf" and line.endswith("FAIL") for line in rows)

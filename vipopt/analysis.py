@@ -53,6 +53,35 @@ def modal_frequencies(model):
     return np.abs(lam) / TWO_PI, np.where(np.abs(lam) > 0, -lam.real / np.abs(lam), 1.0)
 
 
+def mode_labels(model):
+    """What moves in each coupled flexible mode, in the order of :func:`modal_frequencies`.
+
+    A mode is ``"array"`` when the arrays' modal coordinates hold more than half of its kinetic
+    energy x^H M x (their own block of M), else ``"platform"`` (the payload on the struts against
+    the bus). The six rigid-body modes are not among them.
+
+    Returns
+    -------
+    labels : list of str
+    array_share : ndarray
+        The arrays' share of each mode's kinetic energy (0 to 1).
+    """
+    from .layout import MODES
+
+    A, _, _, _ = model.flexible_state_space()
+    lam, V = np.linalg.eig(A)
+    keep = lam.imag >= 0
+    lam, V = lam[keep], V[:, keep]
+    order = np.argsort(np.abs(lam))
+    Q = model.flexible_basis
+    x = Q @ V[:Q.shape[1], order]  # displacement part of each mode shape
+    total = np.einsum("im,ij,jm->m", x.conj(), model.M, x).real
+    xa = x[MODES]
+    arrays = np.einsum("im,ij,jm->m", xa.conj(), model.M[MODES, MODES], xa).real
+    share = np.clip(np.divide(arrays, total, out=np.zeros_like(total), where=total > 0), 0.0, 1.0)
+    return ["array" if s > 0.5 else "platform" for s in share], share
+
+
 def undamped_modes(model):
     """Undamped flexible modes: frequencies (Hz) and mode shapes in x, shape (n, n - 6)."""
     Q = model.flexible_basis

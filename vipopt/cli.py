@@ -84,26 +84,35 @@ def _table(ev):
 
 
 def _cmd_evaluate(args):
+    from .analysis import mode_labels
     from .design import DIRECTIONS
     from .design_io import load_design
-    from .requirements import evaluate
+    from .requirements import evaluate, gain_margin_value
+    from .structure import build_model
     from .studies.report import jsonable
 
     design = load_design(args.design)
-    ev = evaluate(design)
+    model = build_model(design)
+    ev = evaluate(design, model)
     if args.json:
         print(json.dumps(jsonable(ev.to_json_dict()), indent=2, allow_nan=False))
         return 0
-    print("coupled modes:")
-    for f, z in zip(ev.natural_frequencies_hz, ev.damping_ratios):
-        print(f"  {f:10.4f} Hz   damping ratio {z:.4f}")
-    print(f"\ndirection  corner (Hz)  peak |G| f>={design.requirements.isolation_band_min_hz:g} Hz")
+    labels, share = mode_labels(model)
+    print("modes: 6 rigid-body modes at 0 Hz, then the coupled flexible modes")
+    print(f"  {'f (Hz)':>10}  {'damping ratio':>13}  {'moves':<8}  array share of kinetic energy")
+    for f, z, label, a in zip(ev.natural_frequencies_hz, ev.damping_ratios, labels, share):
+        print(f"  {f:10.4f}  {z:13.5f}  {label:<8}  {a:.3f}")
+    band = design.requirements.isolation_band_min_hz
+    print(f"\n{'direction':<10} {'corner (Hz)':>11}  {f'peak |G_ii|, f >= {band:g} Hz':>24}")
     for d in DIRECTIONS:
-        print(f"  {d:<8} {ev.corner_frequencies[d].freq_hz:10.3f}  {ev.isolation_peaks[d].transmissibility:12.5f}")
-    print(f"\nattitude loop ({ev.loop_model}, loop-at-a-time)  closed-loop stable: {ev.closed_loop_stable}")
-    print("  axis   GM (dB)  PM (deg)  f_gc (Hz)  f_pc (Hz)  bandwidth (Hz)")
+        print(f"  {d:<8} {ev.corner_frequencies[d].freq_hz:11.4f}  {ev.isolation_peaks[d].transmissibility:24.6f}")
+    stable = ev.closed_loop_stable
+    print(f"\nattitude loop ({ev.loop_model}, loop at a time): closed loop "
+          f"{'stable' if stable else 'UNSTABLE at its nominal gains (gain margins reported as -inf)'}")
+    print(f"  {'axis':<5} {'GM (dB)':>9} {'PM (deg)':>9} {'f_gc (Hz)':>10} {'f_pc (Hz)':>10} {'bandwidth (Hz)':>15}")
     for axis, m in ev.margins.items():
-        print(f"  {axis:<5} {_fmt(m.gain_margin_db):>8} {_fmt(m.phase_margin_deg):>9} {_fmt(m.gain_crossover_hz):>10} "
+        gm = gain_margin_value(m.gain_margin_db, stable)
+        print(f"  {axis:<5} {_fmt(gm):>9} {_fmt(m.phase_margin_deg):>9} {_fmt(m.gain_crossover_hz):>10} "
               f"{_fmt(m.phase_crossover_hz):>10} {_fmt(m.bandwidth_hz):>15}")
     print("\n" + _table(ev))
     return 0
@@ -306,6 +315,9 @@ def main(argv=None):
         return 2
     try:
         return COMMANDS[args.command][1](args)
+    except BrokenPipeError:  # the reader went away (vipopt evaluate ... | head): stop quietly
+        sys.stdout = open(os.devnull, "w")
+        return 1
     except KeyboardInterrupt:  # Ctrl-C: the previous results stay; 128 + SIGINT, as a shell reports it
         print("vipopt: interrupted", file=sys.stderr)
         return 130
