@@ -22,7 +22,7 @@ import pandas as pd
 
 from ..errors import DesignError
 from ..parameters import evaluate_points
-from ..plots import axis_label, new_figure
+from ..plots import LIMIT_GID, axis_label, legend_outside, log_ticks, new_figure
 from ..requirements import GROUPS, requirement_set
 from .axes import BACKEND_OPTIONS, check_backend, read_axis
 from ..schema import Field, check_count
@@ -94,34 +94,11 @@ def plot_sweep(table, meta, out):
     files = []
     base = meta.get("base_values", {})
     if len(axes) == 1:
-        x = table[axes[0]["parameter"]].to_numpy(float)
-        fig, panels = new_figure(1, 3, figsize=(15, 4.2))
-        feas = table["feasible"].to_numpy(bool)
-        for ax, g in zip(panels, _PANEL_GROUPS):
-            for r in _group_requirements(req, g.name):
-                ax.plot(x, table[r.column].to_numpy(float), ".-", label=r.member)
-            if axes[0]["parameter"] == f"requirements.{g.limit}":  # the limit is the swept value itself
-                ax.plot(x, x, "k--", lw=1, label="limit")
-            else:
-                ax.axhline(req[g.limit], color="k", ls="--", lw=1, label="limit")
-            title = g.description + (f" ({g.unit})" if g.unit else "")
-            ylo, yhi = ax.get_ylim()
-            ax.fill_between(x, ylo, yhi, where=feas, color="g", alpha=0.10, lw=0, label="all requirements met")
-            ax.set_ylim(ylo, yhi)
-            if base.get(axes[0]["parameter"]) is not None:
-                ax.axvline(base[axes[0]["parameter"]], color="k", lw=0.8, ls=":", label="base design")
-            ax.set_xscale("log" if axes[0]["scale"] == "log" else "linear")
-            ax.set_xlabel(axis_label(axes[0]["parameter"]))
-            ax.set_title(title, fontsize=10)
-            ax.grid(True, which="both", alpha=0.3)
-            ax.legend(fontsize=7)
-        fig.suptitle(f"{meta['study']}: requirements along {axis_label(axes[0]['parameter'])}")
-        fig.savefig(out / "sweep.png", dpi=130)
-        files.append("sweep.png")
+        files.append(_plot_sweep_1d(table, meta, out))
         return files
     xs, ys = np.asarray(axes[0]["values"]), np.asarray(axes[1]["values"])
     shape = (len(ys), len(xs))
-    fig, ax = new_figure(1, 1, figsize=(8, 6))
+    fig, ax = new_figure(1, 1, figsize=(11, 6))
     feas = table["feasible"].to_numpy(bool).reshape(shape)
     contours = min(shape) >= 2
     if contours:  # one cell per grid point: the shading is the grid's verdict, the lines interpolate
@@ -140,9 +117,14 @@ def plot_sweep(table, meta, out):
             continue
         slack = np.min(np.column_stack([table[c].to_numpy(float) for c in cols]), axis=1).reshape(shape)
         finite = np.where(np.isfinite(slack), slack, np.where(slack > 0, 1e300, -1e300))
+        label = _contour_label(g, req)
         if contours and np.nanmin(finite) < 0 < np.nanmax(finite):
-            ax.contour(xs, ys, finite, levels=[0.0], colors=color, linewidths=1.8)
-            handles.append(Line2D([], [], color=color, label=f"{g.name.replace('_', ' ')} limit"))
+            cs = ax.contour(xs, ys, finite, levels=[0.0], colors=color, linewidths=1.8)
+            cs.set_gid(f"{LIMIT_GID}:{g.name}")
+            handles.append(Line2D([], [], color=color, label=label))
+        else:  # no boundary inside the grid: say on which side the whole grid is
+            where = "met at every grid point" if np.nanmin(finite) >= 0 else "met at no grid point"
+            handles.append(Line2D([], [], color=color, ls="", marker="", label=f"{label}: {where}"))
     base = meta.get("base_values", {})
     if base.get(axes[0]["parameter"]) is not None and base.get(axes[1]["parameter"]) is not None:
         ax.plot(base[axes[0]["parameter"]], base[axes[1]["parameter"]], "k*", ms=12)
@@ -154,14 +136,119 @@ def plot_sweep(table, meta, out):
         ax.set_ylim(ys.min(), ys.max())
     ax.set_xlabel(axis_label(axes[0]["parameter"]))
     ax.set_ylabel(axis_label(axes[1]["parameter"]))
+    for a, axis in zip(axes, (ax.xaxis, ax.yaxis)):
+        if a["scale"] == "log":
+            log_ticks(axis)
     import matplotlib.patches as mpatches
 
-    handles += [mpatches.Patch(color="#d6f0d6", label="feasible"), mpatches.Patch(color="#f4d6d6", label="infeasible")]
-    ax.legend(handles=handles, fontsize=8, loc="best")
+    handles += [mpatches.Patch(color="#d6f0d6", label="feasible grid point (every requirement met)"),
+                mpatches.Patch(color="#f4d6d6", label="infeasible grid point")]
+    ax.legend(handles=handles, fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0), frameon=False)
     ax.set_title(f"{meta['study']}: feasible region ({100 * feas.mean():.0f} % of the grid)")
     fig.savefig(out / "feasible_region.png", dpi=130)
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
     files.append("feasible_region.png")
     return files
+
+
+def _contour_label(g, req):
+    """The legend text of a group's zero-slack contour, in words and numbers."""
+    if g.name == "isolation":
+        return (f"isolation limit (peak |G_ii| = {req['max_transmissibility']:g} "
+                f"above {req['isolation_band_min_hz']:g} Hz)")
+    if g.name == "torque":
+        return (f"torque-band limit (| |T_ii| - 1 | = {req['max_torque_deviation']:g} "
+                f"below {req['torque_band_max_hz']:g} Hz)")
+    if g.name == "gain_margin":
+        return f"gain-margin limit ({req['min_gain_margin_db']:g} dB)"
+    if g.name == "stability":
+        return "stability boundary (closed loop)"
+    return f"{g.name.replace('_', ' ')} limit"
+
+
+def _panel_title(g, req):
+    """A short panel title that states the requirement with its numbers."""
+    if g.name == "isolation":
+        return f"isolation: peak |G_ii| for f >= {req['isolation_band_min_hz']:g} Hz (limit {req['max_transmissibility']:g})"
+    if g.name == "torque":
+        return (f"torque band: max | |T_ii| - 1 | for f <= {req['torque_band_max_hz']:g} Hz "
+                f"(limit {req['max_torque_deviation']:g})")
+    if g.name == "gain_margin":
+        return f"gain margin per axis (at least {req['min_gain_margin_db']:g} dB)"
+    return g.description
+
+
+_Y_LABELS = {"isolation": "peak |G_ii| in the isolation band", "torque": "max | |T_ii| - 1 | in the torque band",
+             "gain_margin": "gain margin"}
+_MEMBER_STYLES = ("-", "--", ":", "-.", (0, (5, 1, 1, 1)), (0, (1, 2)))
+_MEMBER_MARKERS = ("o", "s", "^", "v", "D", "x")
+
+
+def _plot_sweep_1d(table, meta, out):
+    """Three panels (isolation, torque band, gain margin) along one axis. The upper-bounded groups
+    use a log y axis, so that the limit (0.1) and values far above it both show; the limit line is
+    drawn and inside the y range; legends sit below the panels; the feasible shading appears only
+    where some point meets every requirement (else the title says that none does)."""
+    axes = meta["axes"]
+    req = meta["requirements"]
+    base = meta.get("base_values", {})
+    param = axes[0]["parameter"]
+    x = table[param].to_numpy(float)
+    fig, panels = new_figure(1, 3, figsize=(16, 5.6))
+    feas = table["feasible"].to_numpy(bool)
+    for ax, g in zip(panels, _PANEL_GROUPS):
+        values = []
+        for k, r in enumerate(_group_requirements(req, g.name)):
+            v = table[r.column].to_numpy(float)
+            values.append(v)
+            ax.plot(x, np.where(np.isfinite(v), v, np.nan), ls=_MEMBER_STYLES[k % 6],
+                    marker=_MEMBER_MARKERS[k % 6], ms=3.5, lw=1.3, label=r.member)
+        v_all = np.concatenate(values) if values else np.array([])
+        finite = v_all[np.isfinite(v_all)]
+        swept_limit = param == f"requirements.{g.limit}"
+        limit = x if swept_limit else np.full_like(x, float(req[g.limit]))
+        ax.plot(x, limit, "k--", lw=1.4, gid=LIMIT_GID,
+                label=f"limit ({'the swept value' if swept_limit else f'{float(req[g.limit]):g}'})")
+        log_y = g.bound == "upper" and finite.size and finite.min() > 0
+        lims = np.concatenate([finite, limit[np.isfinite(limit)]])
+        if log_y:
+            ax.set_yscale("log")
+            ylo, yhi = lims.min() / 1.5, lims.max() * 1.5
+        else:
+            span = lims.max() - lims.min() if lims.size else 1.0
+            ylo, yhi = (lims.min() - 0.08 * span, lims.max() + 0.08 * span) if lims.size else (0.0, 1.0)
+        # margins that are not finite: +inf (no phase crossover) at the top edge, -inf (closed loop
+        # unstable) at the bottom edge
+        for sign, edge, marker, text in ((1, yhi, "^", "infinite (no phase crossover)"),
+                                         (-1, ylo, "v", "closed loop unstable (-inf)")):
+            hit = np.any([np.isinf(v) & (np.sign(v) == sign) for v in values], axis=0) if values else []
+            if np.any(hit):
+                ax.plot(x[hit], np.full(int(np.sum(hit)), edge), marker, color="k", ms=6, ls="", clip_on=False,
+                        label=text)
+        if feas.any():
+            ax.fill_between(x, ylo, yhi, where=feas, color="g", alpha=0.10, lw=0, label="all requirements met")
+        ax.set_ylim(ylo, yhi)
+        if base.get(param) is not None:
+            ax.axvline(base[param], color="k", lw=0.8, ls=":", label="base design")
+        ax.set_xscale("log" if axes[0]["scale"] == "log" else "linear")
+        ax.set_xlabel(axis_label(param))
+        ax.set_ylabel(_Y_LABELS.get(g.name, g.name.replace("_", " ")) + (f" ({g.unit})" if g.unit != "1" else ""))
+        if log_y:
+            log_ticks(ax.yaxis)
+        ax.set_title(_panel_title(g, req), fontsize=9)
+        ax.grid(True, which="both", alpha=0.3)
+        legend_outside(ax, ncol=4, fontsize=7)
+    n = int(feas.sum())
+    verdict = (f"all requirements met at {n} of {len(feas)} points" if n else
+               f"no point meets all requirements ({len(feas)} points)")
+    fig.suptitle(f"{meta['study']}: requirements along {axis_label(param)}; {verdict}")
+    fig.savefig(out / "sweep.png", dpi=130)
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+    return "sweep.png"
 
 
 def base_values(design, names):
