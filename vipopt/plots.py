@@ -118,12 +118,15 @@ def plot_torque_band(freq_hz, curves, ax, limits, labels=None, styles=None, wors
     ax.axhline(1.0, color="0.4", lw=0.6)
     for fw, val, text in worst or ():
         ax.plot([fw], [val], "o", ms=8, mfc="none", mec="r", mew=1.8, zorder=5, gid="requirement:violation")
-        ax.annotate(text, (fw, val), xytext=(-18, 0), textcoords="offset points", ha="right", va="center",
+        left = np.log(max(fw, f[sel].min()) / f[sel].min()) < 0.35 * np.log(f_tq / f[sel].min())
+        ax.annotate(text, (fw, val), xytext=(18 if left else -18, 0), textcoords="offset points",
+                    ha="left" if left else "right", va="center",
                     color="r", fontsize=8, bbox=dict(fc="w", ec="none", alpha=0.8, pad=1),
                     arrowprops=dict(arrowstyle="-", color="r", lw=0.8))
     pad = 0.08 * (hi - lo)
     ax.set_ylim(lo - pad, hi + pad)
     ax.set_xlim(f0, f_tq)
+    log_ticks(ax.xaxis)
     ax.set_xlabel("frequency (Hz)")
     ax.set_ylabel("|T_ii| (linear)")
     ax.grid(True, which="both", alpha=0.3)

@@ -24,7 +24,7 @@ import pandas as pd
 from ..boundary import trace_boundaries
 from ..errors import DesignError
 from ..parameters import evaluate_points
-from ..plots import axis_label, new_figure
+from ..plots import axis_label, legend_outside, new_figure
 from ..requirements import GROUPS, requirement_set
 from .axes import BACKEND_OPTIONS, check_backend, read_axis
 from ..schema import Field, check_count
@@ -154,34 +154,88 @@ class _BoundaryEvaluator:
         return ", ".join(failing)
 
 
+#: How each status of the boundary table is drawn (marker, colour, legend text); the ones that
+#: are not a computed boundary value sit at the edge of the search range, outside the data.
+_STATUS_MARKERS = {
+    "holds_everywhere": ("^", "g", "holds over the whole search range (no boundary in it)"),
+    "never_holds": ("X", "r", "holds nowhere in the search range (no boundary in it)"),
+    "evaluation_failed": ("D", "0.4", "evaluation failed (no verdict)"),
+}
+
+
+def _found_runs(found):
+    """Index runs of consecutive ``found`` entries (each run is drawn as one polyline)."""
+    runs, cur = [], []
+    for i, ok in enumerate(found):
+        if ok:
+            cur.append(i)
+        elif cur:
+            runs.append(cur)
+            cur = []
+    if cur:
+        runs.append(cur)
+    return runs
+
+
 def plot_boundary(table, meta, out):
-    """Draw the boundary curve from its table, feasible side shaded."""
+    """Draw the boundary from its table: only the computed points, joined only between neighbours
+    that were both found (nothing is interpolated across an along value where no boundary was
+    found); the feasible side shaded under those segments; along values without a boundary
+    (holds everywhere, never holds, failed) marked at the edge of the search range."""
     along, search = meta["along"], meta["search"]
     x = table[along["parameter"]].to_numpy(float)
     y = table[f"boundary_{search['parameter']}"].to_numpy(float)
-    found = table["status"].to_numpy(str) == "found"
-    fig, ax = new_figure(1, 1, figsize=(7.5, 5))
+    status = table["status"].to_numpy(str)
+    found = (status == "found") & np.isfinite(y)
+    fig, ax = new_figure(1, 1, figsize=(8.5, 6))
     lo, hi = search["values"][0], search["values"][-1]
-    yy = np.where(table["status"] == "holds_everywhere", lo if meta["find"] == "min" else hi, y)
-    if meta["find"] == "min":
-        ax.fill_between(x, np.where(np.isnan(yy), hi, yy), hi, color="g", alpha=0.15, lw=0, label="requirement holds")
-    else:
-        ax.fill_between(x, lo, np.where(np.isnan(yy), lo, yy), color="g", alpha=0.15, lw=0, label="requirement holds")
-    ax.plot(x[found], y[found], "o-", color="C0", label="boundary")
-    never = table["status"].to_numpy(str) == "never_holds"
-    if never.any():
-        ax.plot(x[never], np.full(never.sum(), hi if meta["find"] == "min" else lo), "rx", ms=9,
-                label="never holds in range")
+    edge = hi if meta["find"] == "min" else lo  # the side of the search range that holds
+    for k, run in enumerate(_found_runs(found)):
+        xr, yr = x[run], y[run]
+        ax.fill_between(xr, yr, edge, color="g", alpha=0.15, lw=0,
+                        label="requirement holds (between computed points)" if k == 0 else None)
+        ax.plot(xr, yr, "o-", color="C0", ms=5, label="boundary (computed points)" if k == 0 else None,
+                gid="boundary")
+    for st, (marker, color, text) in _STATUS_MARKERS.items():
+        sel = status == st
+        if not sel.any():
+            continue
+        # holds everywhere: the boundary lies beyond the end of the range that fails; never holds:
+        # beyond the end that holds; a failure has no side (drawn at the middle of the range)
+        if st == "holds_everywhere":
+            yv = lo if meta["find"] == "min" else hi
+        elif st == "never_holds":
+            yv = edge
+        else:
+            yv = math.sqrt(lo * hi) if search["scale"] == "log" else 0.5 * (lo + hi)
+        ax.plot(x[sel], np.full(int(sel.sum()), yv), marker, color=color, ms=10, ls="", clip_on=False, zorder=5,
+                label=f"{text}: {int(sel.sum())} of {len(x)}", gid=f"status:{st}")
     ax.set_xscale("log" if along["scale"] == "log" else "linear")
     ax.set_yscale("log" if search["scale"] == "log" else "linear")
     ax.set_ylim(lo, hi)
+    ax.set_xlim(*_padded(x, along["scale"]))
     ax.set_xlabel(axis_label(along["parameter"]))
     ax.set_ylabel(axis_label(search["parameter"]))
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title(f"{meta['study']}: boundary of '{meta['requirement']}'")
+    legend_outside(ax, ncol=2)
+    word = "lowest" if meta["find"] == "min" else "highest"
+    ax.set_title(f"{meta['study']}: {word} {axis_label(search['parameter'])} at which '{meta['requirement']}' holds",
+                 fontsize=10)
     fig.savefig(out / "boundary.png", dpi=130)
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
     return ["boundary.png"]
+
+
+def _padded(x, scale):
+    """Axis limits a little beyond the along values, so that edge markers are not cut."""
+    x = x[np.isfinite(x)]
+    if scale == "log" and x.size and x.min() > 0:
+        r = (x.max() / x.min()) ** 0.03 if x.max() > x.min() else 1.1
+        return x.min() / r, x.max() * r
+    span = (x.max() - x.min()) or 1.0
+    return x.min() - 0.03 * span, x.max() + 0.03 * span
 
 
 def replot(out, run_info):

@@ -15,7 +15,7 @@ import pandas as pd
 
 from ..analysis import corner_frequencies, isolation_peaks, response_grid_hz, torque_deviations
 from ..design import DIRECTIONS
-from ..plots import new_figure, plot_transmissibility, transmissibility_limits
+from ..plots import draw_isolation_limit, draw_torque_band, new_figure, plot_torque_band, transmissibility_limits
 from ..requirements import evaluate
 from ..statespace import frequency_response
 from ..structure import build_model
@@ -25,7 +25,7 @@ from .paper import paper_value
 from .evaluate import write_transmissibility
 from .report import progress, write_csv, write_json
 
-__all__ = ["array_summary"]
+__all__ = ["array_summary", "plot_fig4", "plot_fig5"]
 
 NAME = "paper_reproduction"
 HELP = "the paper's frequency-domain figures and numbers (Figs. 4-5, corner frequencies)"
@@ -119,17 +119,7 @@ def run(study, out, quiet):
                          "peak_transmissibility_above_100hz": iso.transmissibility})
     metrics4 = pd.DataFrame(metrics4)
     write_csv(metrics4, out / "fig4_metrics.csv")
-    ncols = 2 if len(fundamentals) > 1 else 1
-    nrows = int(np.ceil(len(fundamentals) / ncols))
-    fig, axes = new_figure(nrows, ncols, squeeze=False)
-    for k, (f0, g) in enumerate(zip(fundamentals, curves)):
-        ax = axes.flat[k]
-        plot_transmissibility(f, g, ax, limits=transmissibility_limits(design.requirements), color="C0")
-        ax.set_title(f"({chr(97 + k)}) array fundamental {f0:g} Hz")
-    for ax in list(axes.flat)[len(fundamentals):]:
-        ax.set_visible(False)
-    fig.suptitle(r"Fig. 4: $\theta_z$ transmissibility against array fundamental frequency")
-    fig.savefig(out / "fig4_theta_z_vs_array_frequency.png", dpi=130)
+    plot_fig4(f, curves, fundamentals, metrics4, design.requirements, out / "fig4_theta_z_vs_array_frequency.png")
 
     # Fig. 5: theta_z at one fundamental frequency for several damping ratios.
     next(steps_iter)
@@ -148,14 +138,7 @@ def run(study, out, quiet):
                          "torque_deviation_freq_hz": tq.freq_hz})
     metrics5 = pd.DataFrame(metrics5)
     write_csv(metrics5, out / "fig5_metrics.csv")
-    fig, ax = new_figure()
-    for z, g in zip(zetas, curves5):
-        plot_transmissibility(f_5, g, ax, label=f"damping ratio {100 * z:g} %")
-    plot_transmissibility(f_5[:1], curves5[0][:1], ax, limits=transmissibility_limits(design.requirements))
-    ax.set_xlim(0.1, 100)
-    ax.legend()
-    ax.set_title(rf"Fig. 5: $\theta_z$ transmissibility, array fundamental {f5:g} Hz")
-    fig.savefig(out / "fig5_theta_z_vs_array_damping.png", dpi=130)
+    plot_fig5(f_5, curves5, zetas, f5, design.requirements, out / "fig5_theta_z_vs_array_damping.png")
 
     # Corner frequencies and attenuation above 100 Hz beside the paper's numbers.
     next(steps_iter)
@@ -195,6 +178,84 @@ def run(study, out, quiet):
     (out / "summary.md").write_text(_paper_summary(study, table, sens, metrics4, metrics5, ev))
     steps.close()
     return {"feasible": ev.feasible}
+
+
+def plot_fig4(freq_hz, curves, fundamentals, metrics, requirements, path):
+    """Fig. 4: |G_zz| for each array fundamental, all on one log-log panel with the requirement
+    regions, and below it one linear zoom per fundamental on the torque band (f <= 2 Hz) with the
+    1 +- tolerance shaded, so that the arrays' resonance and a deviation of a few per cent show.
+    ``metrics`` (fig4_metrics.csv) gives the exact largest deviation, marked where it fails."""
+    lim = transmissibility_limits(requirements)
+    n = len(fundamentals)
+    fig, axes = new_figure(2, n, figsize=(max(4.0 * n, 8.0), 8.5), squeeze=False)
+    gs = axes[0, 0].get_gridspec()
+    for a in axes[0]:
+        a.remove()
+    top = fig.add_subplot(gs[0, :])
+    for k, (f0, g) in enumerate(zip(fundamentals, curves)):
+        top.loglog(freq_hz, g, color=f"C{k}", lw=1.3, ls=("-", "--", "-.", ":")[k % 4],
+                   label=f"({chr(97 + k)}) array fundamental {f0:g} Hz")
+    draw_isolation_limit(top, lim, np.max(freq_hz))
+    draw_torque_band(top, lim, np.min(freq_hz))
+    top.set_xlabel("frequency (Hz)")
+    top.set_ylabel(r"$|G_{zz}|$")
+    top.grid(True, which="both", alpha=0.3)
+    top.legend(fontsize=8, loc="lower left", ncol=2)
+    top.set_title("all fundamentals, full range (the torque band and the isolation limit drawn)", fontsize=10)
+    eps = lim["max_torque_deviation"]
+    for k, (f0, g) in enumerate(zip(fundamentals, curves)):
+        ax = axes[1, k]
+        marks = []
+        row = metrics[np.isclose(metrics["array_fundamental_hz"], f0)] if metrics is not None else []
+        if len(row):
+            r = row.iloc[0]
+            dev, fw = float(r["torque_deviation_below_2hz"]), float(r["torque_deviation_freq_hz"])
+            gw = float(np.interp(fw, freq_hz, g))
+            if dev > eps:
+                marks.append((max(fw, float(np.min(freq_hz))), gw, f"|T-1| = {dev:.3f}\nat {fw:.3g} Hz"))
+        plot_torque_band(freq_hz, [g], ax, lim, styles=[dict(color=f"C{k}", lw=1.2)], worst=marks)
+        verdict = "fails" if marks else "met"
+        ax.set_title(f"({chr(97 + k)}) {f0:g} Hz: torque band {verdict}", fontsize=9)
+        ax.set_ylabel(r"$|G_{zz}|$ (linear)" if k == 0 else "")
+    fig.suptitle(r"Fig. 4: $\theta_z$ transmissibility against array fundamental frequency; bottom: torque band "
+                 f"f <= {lim['torque_band_max_hz']:g} Hz, tolerance 1 +- {eps:g} shaded")
+    fig.savefig(path, dpi=130)
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+    return fig
+
+
+def plot_fig5(freq_hz, curves, zetas, fundamental_hz, requirements, path):
+    """Fig. 5: |G_zz| for each array damping ratio (log-log, 0.1-100 Hz, the requirement regions
+    drawn) beside the torque band on a linear scale with its 1 +- tolerance."""
+    lim = transmissibility_limits(requirements)
+    fig, (ax, zoom) = new_figure(1, 2, figsize=(13, 4.8))
+    styles = [dict(color=f"C{k}", lw=1.3, ls=("-", "--", "-.", ":", (0, (5, 1, 1, 1)))[k % 5])
+              for k in range(len(zetas))]
+    labels = [f"damping ratio {100 * z:g} %" for z in zetas]
+    for g, st, lab in zip(curves, styles, labels):
+        ax.loglog(freq_hz, g, label=lab, **st)
+    draw_isolation_limit(ax, lim, np.max(freq_hz))
+    draw_torque_band(ax, lim, np.min(freq_hz))
+    ax.set_xlim(0.1, np.max(freq_hz))
+    ax.set_xlabel("frequency (Hz)")
+    ax.set_ylabel(r"$|G_{zz}|$")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title("full range", fontsize=10)
+    f = np.asarray(freq_hz, float)
+    sel = f >= 0.1
+    plot_torque_band(f[sel], [np.asarray(g)[sel] for g in curves], zoom, lim, labels=labels, styles=styles)
+    zoom.set_title(f"torque band f <= {lim['torque_band_max_hz']:g} Hz, tolerance 1 +- "
+                   f"{lim['max_torque_deviation']:g} shaded", fontsize=10)
+    zoom.legend(fontsize=7, loc="upper left")
+    fig.suptitle(rf"Fig. 5: $\theta_z$ transmissibility, array fundamental {fundamental_hz:g} Hz")
+    fig.savefig(path, dpi=130)
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+    return fig
 
 
 def _paper_summary(study, table, sens, m4, m5, ev):
