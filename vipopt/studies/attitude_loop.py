@@ -290,7 +290,7 @@ def _plot_fig6(fig6, design, path):
 
 
 def _plot_map(fmap, thresholds_curve, path):
-    fig, axes = new_figure(1, 2, figsize=(12, 4.8), sharey=True)
+    fig, axes = new_figure(1, 2, figsize=(13, 5.6), sharey=True)
     for ax, lm in zip(axes, LOOP_MODELS):
         sub = fmap[fmap.loop_model == lm]
         ok = sub[group("gain_margin").pass_column] & sub[group("torque").pass_column]
@@ -309,11 +309,13 @@ def _plot_map(fmap, thresholds_curve, path):
                 ("min_damping_for_torque_band", "torque_band_status", "k:", "torque-band boundary")):
             y = (100 * c[col]).where(c[status] == "found")
             ax.loglog(c.array_fundamental_hz, y, style, lw=1.6, marker="|", label=lab)
+            # no line through an along value where the boundary was not found (the NaN breaks it)
         ax.set_xlabel("array fundamental frequency (Hz)")
         ax.set_title(f"{lm} loop")
         ax.grid(True, which="both", alpha=0.3)
     axes[0].set_ylabel("array damping ratio (%)")
-    axes[0].legend(fontsize=7, loc="lower left")
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, fontsize=8, loc="outside lower center", ncol=6, frameon=False)
     fig.suptitle("Feasibility map: array frequency x damping (boundaries by bisection; "
                  "a boundary is absent where the requirement holds at any damping)")
     fig.savefig(path, dpi=130)

@@ -159,7 +159,12 @@ def plot_transmissibility_matrix(freq_hz, G, requirements, path):
     f = np.asarray(freq_hz, float)
     M = np.abs(np.asarray(G))
     lim = transmissibility_limits(requirements)
-    fig, axes = new_figure(6, 6, figsize=(16, 14), sharex=True)
+    from matplotlib.ticker import LogLocator, NullLocator
+
+    # constrained layout of 36 log panels costs tens of seconds (tick bounding boxes): fixed margins,
+    # shared axes, no minor ticks
+    fig, axes = new_figure(6, 6, figsize=(16, 14), sharex=True, sharey=True, constrained_layout=False)
+    fig.subplots_adjust(left=0.05, right=0.99, bottom=0.04, top=0.94, wspace=0.08, hspace=0.22)
     positive = M[np.isfinite(M) & (M > 0)]
     lo = max(positive.min(), positive.max() * 1e-8) if positive.size else 1e-6
     hi = positive.max() if positive.size else 1.0
@@ -176,14 +181,19 @@ def plot_transmissibility_matrix(freq_hz, G, requirements, path):
                 if di in ("rx", "ry", "rz"):
                     draw_torque_band(ax, lim, f.min(), label=False)
                 ax.set_facecolor("#f3f7fb")
-            ax.set_ylim(lo, 2 * hi)
             ax.set_title(f"|G_{di},{dj}|", fontsize=8, pad=2)
-            ax.tick_params(labelsize=6)
+            ax.tick_params(labelsize=7)
             ax.grid(True, which="major", alpha=0.3)
             if i == 5:
                 ax.set_xlabel("f (Hz)", fontsize=7)
             if j == 0:
                 ax.set_ylabel(f"out {di}", fontsize=8)
+    ax0 = axes[0, 0]
+    ax0.set_ylim(lo, 2 * hi)
+    ax0.set_xlim(f.min(), f.max())
+    for axis in (ax0.xaxis, ax0.yaxis):
+        axis.set_major_locator(LogLocator(base=10, numticks=5))
+        axis.set_minor_locator(NullLocator())
     fig.suptitle(f"transmissibility matrix |G_ij(f)| (row: output, column: input); diagonal: isolation limit "
                  f"{lim['max_transmissibility']:g} for f >= {lim['isolation_band_min_hz']:g} Hz (dashed), "
                  f"torque band 1 +- {lim['max_torque_deviation']:g} for f <= {lim['torque_band_max_hz']:g} Hz (green)",

@@ -179,25 +179,60 @@ def _scaling(design, deltas, o):
 # Plots
 # ----------------------------------------------------------------------------------------------
 
-def _plot_rates(res, title, path, zoom_s=0.05):
-    fig, axes = new_figure(2, 1, figsize=(9, 7))
+def _plot_rates(res, title, path, zoom_s=0.05, window_s=10.0):
+    """Three panels: the whole history with the jitter window shaded; the jitter window alone, the
+    mean removed (the steady state the jitter is read from, at a scale where it shows); the last
+    ``zoom_s`` at every output sample, with the harmonic amplitude of the jitter (vipopt's, over
+    the window) and the paper's value drawn as +- levels."""
+    fig, axes = new_figure(3, 1, figsize=(9, 10))
+    t_end = float(res.time_s[-1])
+    window_s = min(float(window_s), t_end)
     for i, a in enumerate("xyz"):
         axes[0].plot(res.time_s, res.bus_rate_rad_s[:, i], lw=0.6, label=f"omega_{a}")
+    axes[0].axvspan(t_end - window_s, t_end, color="C2", alpha=0.15, lw=0,
+                    label=f"jitter window (last {window_s:g} s, middle panel)")
     axes[0].set_xlabel("time (s)")
     axes[0].set_ylabel("bus attitude rate (rad/s)")
     axes[0].set_title(title)
-    axes[0].legend()
+    axes[0].legend(fontsize=8, loc="lower right")
     axes[0].grid(alpha=0.3)
-    sel = res.time_s >= res.time_s[-1] - zoom_s
+    win = res.time_s >= t_end - window_s
     for i, a in enumerate("xyz"):
-        axes[1].plot(res.time_s[sel], res.bus_rate_rad_s[sel, i] - res.bus_rate_rad_s[sel, i].mean(), lw=0.9,
-                     marker=".", ms=2, label=f"omega_{a} - mean")
+        axes[1].plot(res.time_s[win], res.bus_rate_rad_s[win, i] - res.bus_rate_rad_s[win, i].mean(), lw=0.4,
+                     label=f"omega_{a} - mean")
+    axes[1].axvspan(t_end - zoom_s, t_end, color="0.5", alpha=0.25, lw=0)
     axes[1].set_xlabel("time (s)")
-    axes[1].set_ylabel("steady-state jitter (rad/s)")
-    axes[1].set_title(f"last {1000 * zoom_s:g} ms, every output sample ({1000 * res.step_s:g} ms step)")
-    axes[1].legend()
+    axes[1].set_ylabel("rate - window mean (rad/s)")
+    axes[1].set_title(f"steady state: the jitter window, last {window_s:g} s (the arrays' residual vibration "
+                      "and the CMG harmonics; colours as above)", fontsize=10)
     axes[1].grid(alpha=0.3)
+    sel = res.time_s >= t_end - zoom_s
+    for i, a in enumerate("xyz"):
+        axes[2].plot(res.time_s[sel], res.bus_rate_rad_s[sel, i] - res.bus_rate_rad_s[sel, i].mean(), lw=0.9,
+                     marker=".", ms=2, label=f"omega_{a} - mean")
+    levels = []
+    try:
+        levels.append((float(res.jitter(window_s).amplitude_rad_s.max()), "k", "--",
+                       "harmonic jitter amplitude, largest axis (vipopt)"))
+    except (ValueError, np.linalg.LinAlgError):
+        pass
+    key = {"vip": "jitter_with_vip_rad_s", "rigid": "jitter_without_vip_rad_s"}.get(res.mounting)
+    if key:
+        levels.append((float(paper_value(key)), "m", ":", "paper's jitter"))
+    for value, color, ls, text in levels:
+        for sgn in (1, -1):
+            axes[2].axhline(sgn * value, color=color, ls=ls, lw=1.1, label=f"+- {text}: {value:.2g} rad/s"
+                            if sgn > 0 else None, gid="jitter_level")
+    axes[2].set_xlabel("time (s)")
+    axes[2].set_ylabel("steady-state jitter (rad/s)")
+    axes[2].set_title(f"last {1000 * zoom_s:g} ms, every output sample ({1000 * res.step_s:g} ms step)", fontsize=10)
+    axes[2].legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=3, frameon=False)
+    axes[2].grid(alpha=0.3)
     fig.savefig(path, dpi=130)
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+    return fig
 
 
 def _plot_attitude(results, path):
@@ -251,9 +286,10 @@ def run(study, out, quiet):
     write_csv(jitter, out / "jitter.csv")
     if "rigid" in results:
         _plot_rates(results["rigid"], "Fig. 7: bus attitude rate without the VIP (payload rigidly mounted)",
-                    out / "fig7_rate_without_vip.png")
+                    out / "fig7_rate_without_vip.png", window_s=o["jitter_window_s"])
     if "vip" in results:
-        _plot_rates(results["vip"], "Fig. 8: bus attitude rate with the VIP", out / "fig8_rate_with_vip.png")
+        _plot_rates(results["vip"], "Fig. 8: bus attitude rate with the VIP", out / "fig8_rate_with_vip.png",
+                    window_s=o["jitter_window_s"])
     _plot_attitude(list(results.values()), out / "attitude_angles.png")
     _plot_gimbals(list(results.values()), out / "gimbal_angles.png")
 
