@@ -20,16 +20,12 @@ __all__ = ["main"]
 EXAMPLES = """\
 examples:
   vipopt run studies/paper_reproduction.toml        reproduce the paper's figures into results/
-  vipopt run studies/sweep_*.toml --results-dir /tmp/r   run several studies elsewhere
   vipopt evaluate studies/paper_design.toml         requirement table and modes of a design
-  vipopt evaluate studies/paper_design.toml --json  the same as one JSON object
-  vipopt check studies/paper_design.toml            exit 0 if every requirement holds, else 1
-  vipopt certify studies/paper_design.toml          KYP proof of |G_ii| <= 0.1 for f >= 100 Hz
-  vipopt run studies/sweep_array_frequency_damping.toml --quiet   2-D feasibility map, no progress bars
-  vipopt run studies/pareto_isolation_gain_margin.toml            Pareto front (IPOPT) against NSGA-II
-  vipopt run studies/time_domain.toml               Figs. 7-8: attitude-rate jitter with and without the VIP
   vipopt check studies/chosen_design.toml           the CI feasibility gate of the chosen design
-  vipopt plot results/sweep_strut_stiffness         redraw a study's figures from its CSV files
+  vipopt kinds                                      the study kinds; vipopt kinds KIND: their options
+  vipopt show studies/paper_design.toml             a design with every default written out
+  vipopt init my_isolator                           a design and a study of every kind to start from
+  vipopt COMMAND --help                             a command's options and examples
 """
 
 
@@ -37,6 +33,9 @@ def _setup_run(p):
     p.add_argument("studies", nargs="+", metavar="STUDY", help="study files (TOML)")
     p.add_argument("--results-dir", default="results", help="root of the results folders (default: results)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument("--fail-on-infeasible", action="store_true",
+                   help="exit 1 when a co-design or a Pareto level finds no feasible design, an evaluate "
+                        "study's design fails, or a simulation fails (after running every study)")
 
 
 def _cmd_run(args):
@@ -48,10 +47,19 @@ def _cmd_run(args):
     path_text(args.results_dir, "--results-dir", what="a folder path")
     if Path(args.results_dir).exists() and not Path(args.results_dir).is_dir():
         raise DesignError("expected a folder for the results, found a file", args.results_dir, "--results-dir")
+    from .studies.report import read_run_info
+
     studies = [load_study(path) for path in args.studies]  # validate all before writing anything
+    infeasible = []
     for study in studies:
         out = run_study(study, args.results_dir, quiet=args.quiet)
-        print(f"{study.name}: wrote {out}/")
+        verdict = read_run_info(out).get("verdict") or {}
+        print(f"{study.name}: {verdict.get('text', 'done')}; wrote {out}/", flush=True)
+        if verdict.get("feasible") is False:
+            infeasible.append(study.name)
+    if infeasible and args.fail_on_infeasible:
+        print(f"vipopt: no feasible design in {', '.join(infeasible)} (--fail-on-infeasible)", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -70,31 +78,41 @@ def _table(ev):
     for r in ev.requirements:
         lines.append(f"{r.name:<30} {_fmt(r.value):>11} {r.unit:>4} {_fmt(r.lower):>9} {_fmt(r.upper):>9} "
                      f"{_fmt(r.slack):>11} {_fmt(r.freq_hz):>9}  {'pass' if r.passed else 'FAIL'}")
-    lines.append(f"feasible: {ev.feasible}")
+    lines.append(f"feasible: {ev.feasible}; limiting requirement: {ev.limiting_requirement}")
+    lines += [f"note: {d}" for d in ev.diagnoses]
     return "\n".join(lines)
 
 
 def _cmd_evaluate(args):
+    from .analysis import mode_labels
     from .design import DIRECTIONS
     from .design_io import load_design
-    from .requirements import evaluate
+    from .requirements import evaluate, gain_margin_value
+    from .structure import build_model
     from .studies.report import jsonable
 
     design = load_design(args.design)
-    ev = evaluate(design)
+    model = build_model(design)
+    ev = evaluate(design, model)
     if args.json:
         print(json.dumps(jsonable(ev.to_json_dict()), indent=2, allow_nan=False))
         return 0
-    print("coupled modes:")
-    for f, z in zip(ev.natural_frequencies_hz, ev.damping_ratios):
-        print(f"  {f:10.4f} Hz   damping ratio {z:.4f}")
-    print(f"\ndirection  corner (Hz)  peak |G| f>={design.requirements.isolation_band_min_hz:g} Hz")
+    labels, share = mode_labels(model)
+    print("modes: 6 rigid-body modes at 0 Hz, then the coupled flexible modes")
+    print(f"  {'f (Hz)':>10}  {'damping ratio':>13}  {'moves':<8}  array share of kinetic energy")
+    for f, z, label, a in zip(ev.natural_frequencies_hz, ev.damping_ratios, labels, share):
+        print(f"  {f:10.4f}  {z:13.5f}  {label:<8}  {a:.3f}")
+    band = design.requirements.isolation_band_min_hz
+    print(f"\n{'direction':<10} {'corner (Hz)':>11}  {f'peak |G_ii|, f >= {band:g} Hz':>24}")
     for d in DIRECTIONS:
-        print(f"  {d:<8} {ev.corner_frequencies[d].freq_hz:10.3f}  {ev.isolation_peaks[d].transmissibility:12.5f}")
-    print(f"\nattitude loop ({ev.loop_model}, loop-at-a-time)  closed-loop stable: {ev.closed_loop_stable}")
-    print("  axis   GM (dB)  PM (deg)  f_gc (Hz)  f_pc (Hz)  bandwidth (Hz)")
+        print(f"  {d:<8} {ev.corner_frequencies[d].freq_hz:11.4f}  {ev.isolation_peaks[d].transmissibility:24.6f}")
+    stable = ev.closed_loop_stable
+    print(f"\nattitude loop ({ev.loop_model}, loop at a time): closed loop "
+          f"{'stable' if stable else 'UNSTABLE at its nominal gains (gain margins reported as -inf)'}")
+    print(f"  {'axis':<5} {'GM (dB)':>9} {'PM (deg)':>9} {'f_gc (Hz)':>10} {'f_pc (Hz)':>10} {'bandwidth (Hz)':>15}")
     for axis, m in ev.margins.items():
-        print(f"  {axis:<5} {_fmt(m.gain_margin_db):>8} {_fmt(m.phase_margin_deg):>9} {_fmt(m.gain_crossover_hz):>10} "
+        gm = gain_margin_value(m.gain_margin_db, stable)
+        print(f"  {axis:<5} {_fmt(gm):>9} {_fmt(m.phase_margin_deg):>9} {_fmt(m.gain_crossover_hz):>10} "
               f"{_fmt(m.phase_crossover_hz):>10} {_fmt(m.bandwidth_hz):>15}")
     print("\n" + _table(ev))
     return 0
@@ -176,12 +194,81 @@ def _cmd_plot(args):
     return 0
 
 
+def _setup_kinds(p):
+    p.add_argument("kind", nargs="?", metavar="KIND", help="a study kind: list its options")
+    p.add_argument("--markdown", action="store_true", help="every kind's options as Markdown tables (README)")
+
+
+def _cmd_kinds(args):
+    from .studies import KINDS
+    from .studies.reference import kind_text, kinds_text, markdown_reference
+
+    if args.markdown:
+        print(markdown_reference(), end="")
+    elif args.kind is None:
+        print(kinds_text())
+    elif args.kind not in KINDS:
+        raise DesignError(f"expected a study kind from {', '.join(KINDS)}, found {args.kind!r}", None, "KIND")
+    else:
+        print(kind_text(args.kind))
+    return 0
+
+
+def _cmd_show(args):
+    from .design_io import design_to_toml, load_design
+
+    print(design_to_toml(load_design(args.design), f"# {args.design}, every default written out (vipopt show)"),
+          end="")
+    return 0
+
+
+def _setup_init(p):
+    p.add_argument("folder", metavar="DIR", help="folder to write design.toml and one study per kind into")
+
+
+def _cmd_init(args):
+    from .schema import path_text
+    from .studies.starter import write_starter
+
+    path_text(args.folder, "DIR", what="a folder path")
+    try:
+        files = write_starter(args.folder)
+    except FileExistsError as exc:
+        raise DesignError("expected a folder without starter files, found one (nothing was written)",
+                          str(exc), "DIR") from None
+    except OSError as exc:
+        raise DesignError(f"cannot write the starter files ({exc.strerror})", args.folder, "DIR") from None
+    print(f"wrote {', '.join(p.name for p in files)} into {args.folder}/; next: vipopt check "
+          f"{args.folder}/design.toml, then vipopt run {args.folder}/sweep.toml")
+    return 0
+
+
+#: Subcommand: (setup, run, one-line help, examples).
 COMMANDS = {
-    "run": (_setup_run, _cmd_run, "run study files and write results/<study>/"),
-    "evaluate": (_setup_evaluate, _cmd_evaluate, "evaluate one design file"),
-    "check": (_setup_design, _cmd_check, "check a design against its requirements (exit 0/1/2)"),
-    "certify": (_setup_certify, _cmd_certify, "prove the isolation requirement over the whole band (KYP LMI)"),
-    "plot": (_setup_plot, _cmd_plot, "redraw the figures of results folders from their CSV files"),
+    "run": (_setup_run, _cmd_run, "run study files and write results/<study>/", """\
+  vipopt run studies/paper_reproduction.toml        reproduce the paper's figures into results/
+  vipopt run studies/sweep_*.toml --results-dir /tmp/r   several studies, elsewhere
+  vipopt run studies/codesign.toml --fail-on-infeasible  exit 1 if no feasible optimum is found
+  vipopt run studies/sweep_array_frequency_damping.toml --quiet   no progress output
+  (vipopt kinds lists the study kinds; vipopt kinds sweep lists the options of one)"""),
+    "evaluate": (_setup_evaluate, _cmd_evaluate, "evaluate one design file", """\
+  vipopt evaluate studies/paper_design.toml         modes, corners, margins and the requirement table
+  vipopt evaluate studies/paper_design.toml --json  the same as one JSON object"""),
+    "check": (_setup_design, _cmd_check, "check a design against its requirements (exit 0/1/2)", """\
+  vipopt check studies/chosen_design.toml           the CI feasibility gate: exit 0 if every requirement holds"""),
+    "certify": (_setup_certify, _cmd_certify, "prove the isolation requirement over the whole band (KYP LMI)", """\
+  vipopt certify studies/paper_design.toml          KYP proof of |G_ii| <= 0.1 for f >= 100 Hz
+  vipopt certify studies/paper_design.toml --direction rz --json"""),
+    "plot": (_setup_plot, _cmd_plot, "redraw the figures of results folders from their CSV files", """\
+  vipopt plot results/sweep_strut_stiffness         redraw a study's figures from its CSV files"""),
+    "kinds": (_setup_kinds, _cmd_kinds, "list the study kinds, or the options of one", """\
+  vipopt kinds                                      every kind, one line each
+  vipopt kinds boundary                             the keys of [study] and [boundary]: type, default, unit
+  vipopt kinds --markdown                           every kind's options as Markdown (README)"""),
+    "init": (_setup_init, _cmd_init, "write a commented design and a study of every kind to start from", """\
+  vipopt init my_isolator                           design.toml and evaluate.toml ... simulate.toml"""),
+    "show": (_setup_design, _cmd_show, "print a design with every default filled in, as TOML", """\
+  vipopt show studies/paper_design.toml > my_design.toml   a complete design file to edit"""),
 }
 
 
@@ -195,12 +282,22 @@ def build_parser():
     parser = _Parser(prog="vipopt", description="Design-space optimisation of a passive vibration "
                      "isolation platform for CMGs on a satellite with flexible solar arrays.",
                      epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--version", action="version", version=f"vipopt {_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    for name, (setup, _run, help_text) in COMMANDS.items():
-        p = sub.add_parser(name, help=help_text, description=help_text, epilog=EXAMPLES,
+    for name, (setup, _run, help_text, examples) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text, epilog="examples:\n" + examples,
                            formatter_class=argparse.RawDescriptionHelpFormatter)
         setup(p)
     return parser
+
+
+def _version():
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("vipopt")
+    except PackageNotFoundError:
+        return "unknown (not installed)"
 
 
 def _linalg_error():
@@ -218,6 +315,9 @@ def main(argv=None):
         return 2
     try:
         return COMMANDS[args.command][1](args)
+    except BrokenPipeError:  # the reader went away (vipopt evaluate ... | head): stop quietly
+        sys.stdout = open(os.devnull, "w")
+        return 1
     except KeyboardInterrupt:  # Ctrl-C: the previous results stay; 128 + SIGINT, as a shell reports it
         print("vipopt: interrupted", file=sys.stderr)
         return 130

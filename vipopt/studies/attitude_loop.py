@@ -26,7 +26,7 @@ from ..schema import Field, check_count, require_increasing
 from . import limits as L
 from .paper import paper_value
 from .paper_reproduction import array_summary
-from .report import progress, write_csv
+from .report import progress, verdict, write_csv
 
 __all__ = ["paper_table1"]
 
@@ -49,19 +49,31 @@ def _fundamental_hz(design):
 
 
 OPTIONS = (
-    Field("fig6_damping_min", "number", 1e-4, "unit_interval"),
-    Field("fig6_damping_max", "number", 0.02, "unit_interval"),
-    Field("fig6_points", "int", 41, "positive", maximum=L.MAX_DAMPING_CURVE_POINTS, cost=L.DAMPING_CURVE_POINT),
-    Field("threshold_fundamentals_hz", "numbers", [1.02, 0.005, 0.05, 0.5, 1.0], "positive"),
-    Field("damping_search_min", "number", 1e-5, "unit_interval"),
-    Field("damping_search_max", "number", 0.5, "unit_interval"),
-    Field("map_fundamental_min_hz", "number", 0.005, "positive"),
-    Field("map_fundamental_max_hz", "number", 5.0, "positive"),
-    Field("map_damping_min", "number", 1e-4, "unit_interval"),
-    Field("map_damping_max", "number", 0.1, "unit_interval"),
-    Field("map_points", "int", 14, "positive"),  # its square is held to MAX_MAP_POINTS in parse
+    Field("fig6_damping_min", "number", 1e-4, "unit_interval",
+          doc='Smallest array damping ratio of the Fig. 6 gain-margin curve.'),
+    Field("fig6_damping_max", "number", 0.02, "unit_interval",
+          doc='Largest array damping ratio of the Fig. 6 curve.'),
+    Field("fig6_points", "int", 41, "positive", maximum=L.MAX_DAMPING_CURVE_POINTS, cost=L.DAMPING_CURVE_POINT,
+          doc='Damping ratios on the Fig. 6 curve (log-spaced).'),
+    Field("threshold_fundamentals_hz", "numbers", [1.02, 0.005, 0.05, 0.5, 1.0], "positive",
+          doc='Array fundamentals at which the damping threshold of the gain margin is found.'),
+    Field("damping_search_min", "number", 1e-5, "unit_interval",
+          doc='Lower end of the damping-ratio search for a threshold.'),
+    Field("damping_search_max", "number", 0.5, "unit_interval",
+          doc='Upper end of the damping-ratio search for a threshold.'),
+    Field("map_fundamental_min_hz", "number", 0.005, "positive",
+          doc='Lowest array fundamental of the feasibility map and boundary.'),
+    Field("map_fundamental_max_hz", "number", 5.0, "positive",
+          doc='Highest array fundamental of the feasibility map and boundary.'),
+    Field("map_damping_min", "number", 1e-4, "unit_interval",
+          doc='Smallest array damping ratio of the feasibility map.'),
+    Field("map_damping_max", "number", 0.1, "unit_interval",
+          doc='Largest array damping ratio of the feasibility map.'),
+    Field("map_points", "int", 14, "positive",
+          doc='Points per side of the feasibility map (it evaluates their square).'),  # square: MAX_MAP_POINTS
     Field("boundary_fundamentals", "int", 17, "positive", maximum=L.MAX_BOUNDARY_FUNDAMENTALS,
-          cost=L.BOUNDARY_FUNDAMENTAL),
+          cost=L.BOUNDARY_FUNDAMENTAL,
+                doc='Array fundamentals at which the stability and gain-margin boundary is traced.'),
 )
 
 
@@ -304,7 +316,7 @@ def _plot_fig6(fig6, design, path):
 
 
 def _plot_map(fmap, thresholds_curve, path):
-    fig, axes = new_figure(1, 2, figsize=(12, 4.8), sharey=True)
+    fig, axes = new_figure(1, 2, figsize=(13, 5.6), sharey=True)
     for ax, lm in zip(axes, LOOP_MODELS):
         sub = fmap[fmap.loop_model == lm]
         ok = sub[group("gain_margin").pass_column] & sub[group("torque").pass_column]
@@ -323,11 +335,13 @@ def _plot_map(fmap, thresholds_curve, path):
                 ("min_damping_for_torque_band", "torque_band_status", "k:", "torque-band boundary")):
             y = (100 * c[col]).where(c[status] == "found")
             ax.loglog(c.array_fundamental_hz, y, style, lw=1.6, marker="|", label=lab)
+            # no line through an along value where the boundary was not found (the NaN breaks it)
         ax.set_xlabel("array fundamental frequency (Hz)")
         ax.set_title(f"{lm} loop")
         ax.grid(True, which="both", alpha=0.3)
     axes[0].set_ylabel("array damping ratio (%)")
-    axes[0].legend(fontsize=7, loc="lower left")
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, fontsize=8, loc="outside lower center", ncol=6, frameon=False)
     fig.suptitle("Feasibility map: array frequency x damping (boundaries by bisection; "
                  "a boundary is absent where the requirement holds at any damping)")
     fig.savefig(path, dpi=130)
@@ -380,7 +394,8 @@ def run(study, out, quiet):
     (out / "summary.md").write_text(_summary(study, table1, comparison, thresholds, pp, sens, xy))
     steps.update()
     steps.close()
-    return {}
+    return {"verdict": verdict(f"gain-margin damping thresholds at {len(thresholds)} array fundamentals, a "
+                               f"{o['map_points']} x {o['map_points']} feasibility map")}
 
 
 def _fmt(v, spec=".3g"):

@@ -31,7 +31,7 @@ from ..pareto import (EPSILON_QUANTITIES, dominated_count, epsilon_value, finite
 from ..plots import axis_label, new_figure
 from ..schema import Field, check_count
 from . import limits as L
-from .report import write_csv
+from .report import verdict, write_csv
 from .variables import parse_codesign_options
 
 __all__ = ["plot_pareto"]
@@ -40,19 +40,29 @@ NAME = "pareto"
 HELP = "two-objective fronts by the epsilon-constraint method (IPOPT)"
 
 OPTIONS = (
-    Field("objective", "string", "min_isolation_peak", choices=tuple(OBJECTIVES)),
-    Field("epsilon", "string", "min_gain_margin_db", choices=tuple(EPSILON_QUANTITIES)),
-    Field("epsilon_sense", "string", "", choices=("min", "max")),
-    Field("epsilon_values", "numbers", None),
-    Field("starts", "int", 2, "positive", maximum=L.MAX_STARTS, cost=L.OPTIMIZER_START),
-    Field("seed", "int", 0, "nonnegative", maximum=2 ** 63 - 1),
-    Field("compare_nsga2", "bool", False),
-    Field("nsga2_population", "int", 40, "positive", maximum=L.MAX_POPULATION, cost=L.DESIGN_EVALUATION),
+    Field("objective", "string", "min_isolation_peak", choices=tuple(OBJECTIVES),
+          doc='The objective each epsilon level minimises or maximises.'),
+    Field("epsilon", "string", "min_gain_margin_db", choices=tuple(EPSILON_QUANTITIES),
+          doc='The second objective, held as a constraint: a requirement limit or a design variable.'),
+    Field("epsilon_sense", "string", "", choices=("min", "max"),
+          doc='Whether the epsilon quantity is to be minimised or maximised (default: by its definition).'),
+    Field("epsilon_values", "numbers", None,
+          doc='The levels of the epsilon quantity, one co-design each (required, at least 2).'),
+    Field("starts", "int", 2, "positive", maximum=L.MAX_STARTS, cost=L.OPTIMIZER_START,
+          doc='IPOPT starts per level.'),
+    Field("seed", "int", 0, "nonnegative", maximum=2 ** 63 - 1, doc='Seed of the random starts and of NSGA-II.'),
+    Field("compare_nsga2", "bool", False,
+          doc='Also run NSGA-II (pymoo) on the batched evaluator and compare the fronts.'),
+    Field("nsga2_population", "int", 40, "positive", maximum=L.MAX_POPULATION, cost=L.DESIGN_EVALUATION,
+          doc='NSGA-II population size.'),
     Field("nsga2_min_evaluations", "int", 0, "nonnegative", maximum=L.MAX_DESIGN_EVALUATIONS,
-          cost=L.DESIGN_EVALUATION),
-    Field("gain_margin_band_min_hz", "number", 0.6, "positive"),
-    Field("spare_slots", "int", 6, "positive", maximum=L.MAX_SPARE_SLOTS),
-    Field("variables", "table", None),
+          cost=L.DESIGN_EVALUATION, doc='Least NSGA-II evaluations (default: as many as the epsilon method made).'),
+    Field("gain_margin_band_min_hz", "number", 0.6, "positive",
+          doc='Lowest frequency of the gain-margin constraint samples in the solver.'),
+    Field("spare_slots", "int", 6, "positive", maximum=L.MAX_SPARE_SLOTS,
+          doc='Spare constraint slots the exchange method fills with new binding frequencies.'),
+    Field("variables", "table", None,
+          doc='Design variables, [pareto.variables.<name>] with lower, upper, scale (required).'),
 )
 
 
@@ -235,6 +245,10 @@ def run(study, out, quiet):
                          "combined_points": len(both)}
     plot_pareto(table, meta, out, nsga)
     (out / "summary.md").write_text(_summary(study, table, meta, comparison, problem, eps_wall))
+    n_ok = sum(bool(b.feasible) for _, b, _ in front)
+    missing = [f"{lv:g}" for lv, b, _ in front if not b.feasible]
+    info["verdict"] = verdict(f"{n_ok} of {len(front)} levels feasible" + (f"; no feasible design at "
+                              f"{o['epsilon']} = {', '.join(missing)}" if missing else ""), not missing)
     return info
 
 
