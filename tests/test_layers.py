@@ -96,7 +96,9 @@ def test_the_cycle_finder_finds_a_cycle():
 def test_no_kind_imports_the_registry_and_the_model_never_imports_the_studies():
     graph = _graph()
     for name, deps in graph.items():
-        if name.startswith("vipopt.studies.") and name != "vipopt.studies.spec":
+        # the registry's readers: study files, the option reference, the starter files
+        if name.startswith("vipopt.studies.") and name not in ("vipopt.studies.spec", "vipopt.studies.reference",
+                                                               "vipopt.studies.starter"):
             assert "vipopt.studies" not in deps, name
         if not name.startswith("vipopt.studies") and name not in ("vipopt", "vipopt.cli", "vipopt.__main__"):
             assert not any(d.startswith("vipopt.studies") for d in deps), name

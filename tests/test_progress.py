@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from vipopt.studies import report
-from vipopt.studies.report import progress
+from vipopt import progress as report
+from vipopt.progress import progress
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -111,7 +111,7 @@ def trace_boundaries(evaluator, along_values, lo, hi, scale="log", find="min", s
     from_u = (lambda u: np.exp(u)) if scale == "log" else (lambda u: lo + np.asarray(u) * (hi - lo))
     s = from_u(np.linspace(to_u(lo), to_u(hi), scan_points))
     s[0], s[-1] = lo, hi  # exactly: exp(log(x)) may step past a limit the design file enforces
-    from .studies.report import progress
+    from .progress import progress
 
     rounds = int(math.ceil(math.log2(max(abs(to_u(s[1]) - to_u(s[0])) / rtol, 2.0))))
     bar = progress(None, quiet, "boundary", total=1 + rounds, unit="rounds")

@@ -293,7 +293,7 @@ def map_chunks(function, chunks, backend="processes", workers=0, scheduler_addre
     -----
     The chunks are the same on every backend, so the results are identical.
     """
-    from .studies.report import progress
+    from .progress import progress
 
     sizes = _sizes(chunks)
     n_workers = min(workers or os.cpu_count() or 1, len(chunks))

@@ -164,7 +164,7 @@ def solve_front(problem, epsilon, levels, sense, starts=2, seed=0, quiet=True):
     After the first pass, every level is re-solved from the best design of any other level that
     also meets this level's bound, where that design is better than the level's own optimum.
     """
-    from .studies.report import progress
+    from .progress import progress
 
     kind, field = EPSILON_QUANTITIES[epsilon].kind, epsilon
     base_req = problem.req

@@ -23,7 +23,9 @@ from ..requirements import gain_margin_value, group, group_worst, requirement_se
 from ..plots import new_figure
 from ..structure import build_model
 from ..schema import Field, check_count, require_increasing
-from . import limits as L
+from .limits import (BOUNDARY_FUNDAMENTAL, DAMPING_CURVE_POINT, MAP_POINT, MAX_BOUNDARY_FUNDAMENTALS,
+                     MAX_DAMPING_CURVE_POINTS, MAX_MAP_POINTS)
+
 from .paper import paper_value
 from .paper_reproduction import array_summary
 from .report import progress, verdict, write_csv
@@ -53,7 +55,7 @@ OPTIONS = (
           doc='Smallest array damping ratio of the Fig. 6 gain-margin curve.'),
     Field("fig6_damping_max", "number", 0.02, "unit_interval",
           doc='Largest array damping ratio of the Fig. 6 curve.'),
-    Field("fig6_points", "int", 41, "positive", maximum=L.MAX_DAMPING_CURVE_POINTS, cost=L.DAMPING_CURVE_POINT,
+    Field("fig6_points", "int", 41, "positive", maximum=MAX_DAMPING_CURVE_POINTS, cost=DAMPING_CURVE_POINT,
           doc='Damping ratios on the Fig. 6 curve (log-spaced).'),
     Field("threshold_fundamentals_hz", "numbers", [1.02, 0.005, 0.05, 0.5, 1.0], "positive",
           doc='Array fundamentals at which the damping threshold of the gain margin is found.'),
@@ -71,15 +73,15 @@ OPTIONS = (
           doc='Largest array damping ratio of the feasibility map.'),
     Field("map_points", "int", 14, "positive",
           doc='Points per side of the feasibility map (it evaluates their square).'),  # square: MAX_MAP_POINTS
-    Field("boundary_fundamentals", "int", 17, "positive", maximum=L.MAX_BOUNDARY_FUNDAMENTALS,
-          cost=L.BOUNDARY_FUNDAMENTAL,
+    Field("boundary_fundamentals", "int", 17, "positive", maximum=MAX_BOUNDARY_FUNDAMENTALS,
+          cost=BOUNDARY_FUNDAMENTAL,
                 doc='Array fundamentals at which the stability and gain-margin boundary is traced.'),
 )
 
 
 def parse(o, design, source, section):
     """Refuse reversed ranges and non-positive damping on a log scale."""
-    check_count(o["map_points"] ** 2, L.MAX_MAP_POINTS, f"[{section}] map_points squared", source, L.MAP_POINT)
+    check_count(o["map_points"] ** 2, MAX_MAP_POINTS, f"[{section}] map_points squared", source, MAP_POINT)
     require_increasing(o, "fig6_damping_min", "fig6_damping_max", source, section)
     require_increasing(o, "damping_search_min", "damping_search_max", source, section)
     require_increasing(o, "map_fundamental_min_hz", "map_fundamental_max_hz", source, section)

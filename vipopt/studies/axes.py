@@ -8,14 +8,23 @@ An axis is ``{ parameter, min, max, points, scale }`` (scale ``"log"``, the defa
 from __future__ import annotations
 
 
+import dataclasses
+
 import numpy as np
 
 from ..errors import DesignError
 from ..parameters import check_parameter, validate_value
 from ..schema import Field, fmt, number
-from . import limits as L
+from .limits import MAX_CHUNK
 
-__all__ = ["Axis", "read_axis", "BACKEND_OPTIONS", "check_backend", "MAX_POINTS"]
+__all__ = ["Axis", "read_axis", "BACKEND_OPTIONS", "backend_options", "check_backend", "MAX_POINTS"]
+
+def backend_options(chunk=32, unit="Designs"):
+    """The backend keys of a kind that evaluates many designs: backend, workers,
+    scheduler_address and chunk (with its default and the word for what a task holds)."""
+    return tuple(f if f.name != "chunk" else dataclasses.replace(f, default=chunk, doc=f"{unit} per worker task.")
+                 for f in BACKEND_OPTIONS)
+
 
 BACKEND_OPTIONS = (
     Field("backend", "string", "processes", choices=("serial", "processes", "dask"),
@@ -23,7 +32,7 @@ BACKEND_OPTIONS = (
     Field("workers", "int", 0, "nonnegative", doc='Local worker processes (0: one per core).'),
     Field("scheduler_address", "string", "",
           doc="Address of the dask scheduler, for example 'tcp://10.0.0.5:8786' (backend = 'dask')."),
-    Field("chunk", "int", 32, "positive", maximum=L.MAX_CHUNK, doc='Designs per worker task.'),
+    Field("chunk", "int", 32, "positive", maximum=MAX_CHUNK, doc='Designs per worker task.'),
 )
 
 _AXIS_KEYS = ("parameter", "min", "max", "points", "scale", "values")

@@ -28,7 +28,7 @@ from ..plots import axis_label, legend_outside, new_figure
 from ..requirements import GROUPS, requirement_set
 from .axes import BACKEND_OPTIONS, check_backend, read_axis
 from ..schema import Field, check_count
-from . import limits as L
+from .limits import DESIGN_EVALUATION, MAX_DESIGN_EVALUATIONS, MAX_SCAN_POINTS
 from .report import verdict, write_csv
 
 __all__ = ["requirement_selector", "plot_boundary"]
@@ -45,7 +45,7 @@ OPTIONS = (
           doc='What must hold: all, a group (isolation, torque, gain_margin, stability) or one requirement name.'),
     Field("find", "string", "min", choices=("min", "max"),
           doc='Which end of the feasible search range to report: its min or its max.'),
-    Field("scan_points", "int", 13, "positive", maximum=L.MAX_SCAN_POINTS, cost=L.DESIGN_EVALUATION,
+    Field("scan_points", "int", 13, "positive", maximum=MAX_SCAN_POINTS, cost=DESIGN_EVALUATION,
           doc='Scan points that bracket the last change of verdict before bisection.'),
     Field("rtol", "number", 1e-5, "positive",
           doc='Relative width of the bisection bracket at which the search stops.'),
@@ -88,8 +88,8 @@ def parse(o, design, source, section):
     if not 1e-12 <= o["rtol"] < 0.1:
         raise DesignError(f"expected a relative tolerance from 1e-12 to 0.1, found {o['rtol']!r}", source,
                           f"[{section}] rtol")
-    check_count(len(along.values) * o["scan_points"], L.MAX_DESIGN_EVALUATIONS, f"[{section}] scan_points",
-                source, L.DESIGN_EVALUATION)
+    check_count(len(along.values) * o["scan_points"], MAX_DESIGN_EVALUATIONS, f"[{section}] scan_points",
+                source, DESIGN_EVALUATION)
     check_backend(o, source, section)
     return {**o, "along": along, "search": search, "selected": selected}
 

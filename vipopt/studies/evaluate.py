@@ -14,7 +14,7 @@ from ..requirements import evaluate
 from ..statespace import frequency_response
 from ..structure import build_model
 from ..schema import Field, require_increasing
-from . import limits as L
+from .limits import FREQUENCY_POINT, MAX_FREQUENCY_POINTS
 from .report import evaluation_verdict, write_csv, write_json
 
 __all__ = ["requirement_table", "write_transmissibility", "plot_transmissibility_directions",
@@ -28,7 +28,7 @@ OPTIONS = (
           doc='Lowest frequency of the transmissibility table and figure.'),
     Field("freq_max_hz", "number", 1e3, "positive",
           doc='Highest frequency of the transmissibility table and figure.'),
-    Field("points", "int", 1500, "positive", maximum=L.MAX_FREQUENCY_POINTS, cost=L.FREQUENCY_POINT,
+    Field("points", "int", 1500, "positive", maximum=MAX_FREQUENCY_POINTS, cost=FREQUENCY_POINT,
           doc='Log-spaced frequencies of the table, before refinement around each lightly damped mode.'),
 )
 

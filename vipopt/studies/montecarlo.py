@@ -22,12 +22,12 @@ import numpy as np
 import pandas as pd
 
 from ..batch import BatchInputs, evaluate_batch
-from ..errors import DesignError
 from ..parameters import map_chunks
 from ..plots import axis_label, new_figure
+from .axes import backend_options, check_backend
 from ..requirements import GROUPS, requirement_set
 from ..schema import Field
-from . import limits as L
+from .limits import DESIGN_EVALUATION, MAX_DESIGN_EVALUATIONS
 from .report import requirements_from_json, verdict, write_csv
 
 __all__ = ["sample_inputs", "run_montecarlo", "plot_montecarlo", "wilson_interval", "CONFIDENCE"]
@@ -36,7 +36,7 @@ NAME = "montecarlo"
 HELP = "robustness to parameter scatter (probabilities, worst case)"
 
 OPTIONS = (
-    Field("samples", "int", 2000, "positive", maximum=L.MAX_DESIGN_EVALUATIONS, cost=L.DESIGN_EVALUATION,
+    Field("samples", "int", 2000, "positive", maximum=MAX_DESIGN_EVALUATIONS, cost=DESIGN_EVALUATION,
           doc="Random designs around the study's design."),
     Field("seed", "int", 0, "nonnegative", maximum=2 ** 63 - 1, doc='Seed of the samples.'),
     Field("array_frequency_rel_sigma", "number", 0.05, "nonnegative",
@@ -49,13 +49,7 @@ OPTIONS = (
           doc="Uniform relative tolerance of each strut's stiffness."),
     Field("strut_damping_rel_tol", "number", 0.1, "unit_interval",
           doc="Uniform relative tolerance of each strut's damping."),
-    Field("chunk", "int", 256, "positive", maximum=L.MAX_CHUNK, doc='Samples per worker task.'),
-    Field("backend", "string", "processes", choices=("serial", "processes", "dask"),
-          doc='Where samples are evaluated: serial, local processes, or a dask.distributed cluster.'),
-    Field("workers", "int", 0, "nonnegative", doc='Local worker processes (0: one per core).'),
-    Field("scheduler_address", "string", "",
-          doc="Address of the dask scheduler, for example 'tcp://10.0.0.5:8786' (backend = 'dask')."),
-)
+) + backend_options(chunk=256, unit="Samples")
 
 
 #: Confidence level of the intervals of the probabilities.
@@ -108,10 +102,8 @@ def _percent_interval(low, high):
 
 
 def parse(o, design, source, section):
-    """Refuse a dask backend without a scheduler address."""
-    if o["backend"] == "dask" and not o["scheduler_address"]:
-        raise DesignError("expected a scheduler address (for example 'tcp://10.0.0.5:8786') with backend = 'dask', "
-                          "found none", source, f"[{section}] scheduler_address")
+    """Refuse an unusable backend (a dask backend without a scheduler address, too many workers)."""
+    check_backend(o, source, section)
     return o
 
 

@@ -26,7 +26,7 @@ from ..optimize import OBJECTIVES, CoDesignProblem
 from ..plots import new_figure
 from ..requirements import evaluate
 from ..schema import Field
-from . import limits as L
+from .limits import MAX_SPARE_SLOTS, MAX_STARTS, OPTIMIZER_START
 from .report import progress, verdict, write_csv
 from .variables import parse_codesign_options
 
@@ -38,14 +38,14 @@ HELP = "constrained co-design with IPOPT (multi-start, exact re-check)"
 OPTIONS = (
     Field("objective", "string", "min_isolation_peak", choices=tuple(OBJECTIVES),
           doc='What the co-design minimises or maximises (vipopt.optimize.OBJECTIVES).'),
-    Field("starts", "int", 3, "positive", maximum=L.MAX_STARTS, cost=L.OPTIMIZER_START,
+    Field("starts", "int", 3, "positive", maximum=MAX_STARTS, cost=OPTIMIZER_START,
           doc='IPOPT starts: the design itself, then random points within the bounds.'),
     Field("seed", "int", 0, "nonnegative", maximum=2 ** 63 - 1, doc='Seed of the random starts.'),
     Field("min_phase_margin_deg", "number", 0.0, "nonnegative",
           doc='Optional smooth phase-margin constraint on every axis (0: none).'),
     Field("gain_margin_band_min_hz", "number", 0.6, "positive",
           doc='Lowest frequency of the gain-margin constraint samples in the solver.'),
-    Field("spare_slots", "int", 6, "nonnegative", maximum=L.MAX_SPARE_SLOTS,
+    Field("spare_slots", "int", 6, "nonnegative", maximum=MAX_SPARE_SLOTS,
           doc='Spare constraint slots the exchange method fills with new binding frequencies.'),
     Field("variables", "table", None,
           doc='Design variables, [optimize.variables.<name>] with lower, upper, scale, per_strut (required).'),

@@ -20,7 +20,7 @@ from ..requirements import evaluate
 from ..statespace import frequency_response
 from ..structure import build_model
 from ..schema import Field, require_increasing
-from . import limits as L
+from .limits import FREQUENCY_POINT, MAX_FREQUENCY_POINTS
 from .paper import paper_value
 from .evaluate import write_transmissibility
 from .report import evaluation_verdict, progress, verdict, write_csv, write_json
@@ -51,7 +51,7 @@ OPTIONS = (
           doc='Array damping ratios of the Fig. 5 curves.'),
     Field("freq_min_hz", "number", 1e-3, "positive", doc='Lowest frequency of the figures.'),
     Field("freq_max_hz", "number", 1e3, "positive", doc='Highest frequency of the figures.'),
-    Field("points", "int", 2500, "positive", maximum=L.MAX_FREQUENCY_POINTS, cost=L.FREQUENCY_POINT,
+    Field("points", "int", 2500, "positive", maximum=MAX_FREQUENCY_POINTS, cost=FREQUENCY_POINT,
           doc='Log-spaced frequencies of each curve, before refinement around each lightly damped mode.'),
 )
 

@@ -30,7 +30,9 @@ from ..pareto import (EPSILON_QUANTITIES, dominated_count, epsilon_value, finite
                       minimised, natural_units, nondominated, run_nsga2, solve_front)
 from ..plots import axis_label, new_figure
 from ..schema import Field, check_count
-from . import limits as L
+from .limits import (DESIGN_EVALUATION, MAX_DESIGN_EVALUATIONS, MAX_POPULATION, MAX_SPARE_SLOTS, MAX_STARTS,
+                     OPTIMIZER_START)
+
 from .report import verdict, write_csv
 from .variables import parse_codesign_options
 
@@ -48,18 +50,18 @@ OPTIONS = (
           doc='Whether the epsilon quantity is to be minimised or maximised (default: by its definition).'),
     Field("epsilon_values", "numbers", None,
           doc='The levels of the epsilon quantity, one co-design each (required, at least 2).'),
-    Field("starts", "int", 2, "positive", maximum=L.MAX_STARTS, cost=L.OPTIMIZER_START,
+    Field("starts", "int", 2, "positive", maximum=MAX_STARTS, cost=OPTIMIZER_START,
           doc='IPOPT starts per level.'),
     Field("seed", "int", 0, "nonnegative", maximum=2 ** 63 - 1, doc='Seed of the random starts and of NSGA-II.'),
     Field("compare_nsga2", "bool", False,
           doc='Also run NSGA-II (pymoo) on the batched evaluator and compare the fronts.'),
-    Field("nsga2_population", "int", 40, "positive", maximum=L.MAX_POPULATION, cost=L.DESIGN_EVALUATION,
+    Field("nsga2_population", "int", 40, "positive", maximum=MAX_POPULATION, cost=DESIGN_EVALUATION,
           doc='NSGA-II population size.'),
-    Field("nsga2_min_evaluations", "int", 0, "nonnegative", maximum=L.MAX_DESIGN_EVALUATIONS,
-          cost=L.DESIGN_EVALUATION, doc='Least NSGA-II evaluations (default: as many as the epsilon method made).'),
+    Field("nsga2_min_evaluations", "int", 0, "nonnegative", maximum=MAX_DESIGN_EVALUATIONS,
+          cost=DESIGN_EVALUATION, doc='Least NSGA-II evaluations (default: as many as the epsilon method made).'),
     Field("gain_margin_band_min_hz", "number", 0.6, "positive",
           doc='Lowest frequency of the gain-margin constraint samples in the solver.'),
-    Field("spare_slots", "int", 6, "positive", maximum=L.MAX_SPARE_SLOTS,
+    Field("spare_slots", "int", 6, "positive", maximum=MAX_SPARE_SLOTS,
           doc='Spare constraint slots the exchange method fills with new binding frequencies.'),
     Field("variables", "table", None,
           doc='Design variables, [pareto.variables.<name>] with lower, upper, scale (required).'),
@@ -96,8 +98,8 @@ def parse(o, design, source, section):
     vals = o["epsilon_values"]
     if vals is None:
         raise DesignError("expected a list of epsilon levels, found none", source, f"[{section}] epsilon_values")
-    check_count(len(vals) * o["starts"], L.MAX_STARTS, f"[{section}] epsilon_values and starts", source,
-                L.OPTIMIZER_START)
+    check_count(len(vals) * o["starts"], MAX_STARTS, f"[{section}] epsilon_values and starts", source,
+                OPTIMIZER_START)
     if len(vals) < 2 or len(set(vals)) != len(vals):
         raise DesignError(f"expected at least 2 distinct levels, found {vals!r}", source, f"[{section}] epsilon_values")
     if kind == "variable":

@@ -32,7 +32,7 @@ from ..simulation import MOUNTINGS, check_steps, harmonic_rate_response, simulat
 from ..statespace import frequency_response
 from ..structure import build_model
 from ..schema import Field, check_count
-from . import limits as L
+from .limits import MAX_PHASE_SAMPLES, MAX_SIMULATION_STEPS, PHASE_SAMPLE, SIMULATION_STEP
 from .paper import paper_value
 from .report import verdict, write_csv
 
@@ -56,7 +56,7 @@ OPTIONS = (
           doc='Final window written at the full output step (steady_state_<mounting>.csv).'),
     Field("mountings", "strings", ["rigid", "vip"], choices=MOUNTINGS,
           doc='Which mountings to simulate: the payload rigidly mounted, on the VIP, or both.'),
-    Field("phase_samples", "int", 2000, "nonnegative", maximum=L.MAX_PHASE_SAMPLES, cost=L.PHASE_SAMPLE,
+    Field("phase_samples", "int", 2000, "nonnegative", maximum=MAX_PHASE_SAMPLES, cost=PHASE_SAMPLE,
           doc='Random rotor-phase samples of the jitter statistics (0: none).'),
     Field("seed", "int", 0, "nonnegative", maximum=2 ** 63 - 1, doc='Seed of the phase samples.'),
 )
@@ -69,8 +69,8 @@ def parse(o, design, source, section):
                           f"[{section}] initial_attitude_deg")
     if len(set(o["mountings"])) != len(o["mountings"]):
         raise DesignError(f"expected each mounting once, found {o['mountings']!r}", source, f"[{section}] mountings")
-    check_count(o["duration_s"] / o["step_s"] * len(o["mountings"]), L.MAX_SIMULATION_STEPS,
-                f"[{section}] duration_s / step_s, times the mountings", source, L.SIMULATION_STEP)
+    check_count(o["duration_s"] / o["step_s"] * len(o["mountings"]), MAX_SIMULATION_STEPS,
+                f"[{section}] duration_s / step_s, times the mountings", source, SIMULATION_STEP)
     check_steps(design, o["duration_s"], o["step_s"], o["control_step_s"], o["jitter_window_s"],
                  source, section)
     if o["history_step_s"] > o["duration_s"]:

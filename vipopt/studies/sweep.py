@@ -26,7 +26,7 @@ from ..plots import LIMIT_GID, axis_label, legend_outside, log_ticks, new_figure
 from ..requirements import GROUPS, requirement_set
 from .axes import BACKEND_OPTIONS, check_backend, read_axis
 from ..schema import Field, check_count
-from . import limits as L
+from .limits import DESIGN_EVALUATION, MAX_DESIGN_EVALUATIONS
 from .report import requirements_from_json, verdict, write_csv
 
 __all__ = ["run_sweep", "plot_sweep", "base_values"]
@@ -49,8 +49,8 @@ def parse(o, design, source, section):
         if axes[1].parameter == axes[0].parameter:
             raise DesignError(f"expected a parameter other than x's, found {axes[1].parameter!r}", source,
                               f"[{section}] y parameter")
-    check_count(math.prod(len(a.values) for a in axes), L.MAX_DESIGN_EVALUATIONS,
-                f"[{section}] {'x, y' if len(axes) == 2 else 'x'} points", source, L.DESIGN_EVALUATION)
+    check_count(math.prod(len(a.values) for a in axes), MAX_DESIGN_EVALUATIONS,
+                f"[{section}] {'x, y' if len(axes) == 2 else 'x'} points", source, DESIGN_EVALUATION)
     check_backend(o, source, section)
     return {**o, "axes": axes}
 
