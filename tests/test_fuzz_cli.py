@@ -51,7 +51,7 @@ def _no_unflagged_nan(folder):
         t = pd.read_csv(csv)
         ok = t["status"] == "ok" if "status" in t else pd.Series(True, index=t.index)
         values = t.select_dtypes("number").loc[ok]
-        values = values[[c for c in values.columns if "freq" not in c]]
+        values = values[[c for c in values.columns if "freq" not in c and not c.endswith("_at_hz")]]
         assert not values.isna().to_numpy().any(), csv.name
 
 

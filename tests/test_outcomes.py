@@ -230,3 +230,16 @@ def test_modes_are_labelled_array_or_platform_and_an_unstable_loop_reads_the_sam
     assert [line.split()[1] for line in margins] == ["-inf"] * 3
     rows = [line for line in out.splitlines() if line.startswith("gain_margin_")]
     assert all(line.split()[1] == "-inf" and line.endswith("FAIL") for line in rows)
+
+
+def test_sweep_tables_carry_the_frequency_each_value_is_set_at_equal_on_both_paths():
+    d = vipopt.paper_design()
+    points = [[5e4], [1.5e5], [6e5]]
+    table = vipopt.evaluate_points(d, ["strut_stiffness_n_per_m"], points, backend="serial")
+    names = [r.name for r in vipopt.requirement_set(d.requirements) if r.group != "stability"]
+    assert [f"{n}_at_hz" for n in names] == [c for c in table.columns if c.endswith("_at_hz")]
+    for row, (k,) in zip(table.itertuples(), points):
+        single = vipopt.evaluate(d.with_struts(k, None)).frequencies()
+        for n in names:
+            a, b = getattr(row, f"{n}_at_hz"), single[f"{n}_at_hz"]
+            assert (np.isnan(a) and np.isnan(b)) or a == pytest.approx(b, rel=1e-6, abs=1e-9), (k, n, a, b)

@@ -143,6 +143,21 @@ class BatchResult:
                 values[r.name] = self.spectral_abscissa
         return values
 
+    def requirement_frequencies(self):
+        """Requirement ``at_column`` to the N frequencies at which the values are set (Hz): the band
+        peak's, the phase crossover of the gain margin, NaN for the spectral abscissa."""
+        torque_members = group("torque").members(self.requirements)
+        out = {}
+        for r in requirement_set(self.requirements):
+            if r.group == "isolation":
+                out[r.at_column] = self.isolation_peak_freq_hz[:, DIRECTIONS.index(r.member)]
+            elif r.group == "torque":
+                out[r.at_column] = self.torque_deviation_freq_hz[:, torque_members.index(r.member)]
+            elif r.group == "gain_margin":
+                out[r.at_column] = self.phase_crossover_hz[:, AXES.index(r.member)]
+            # the spectral abscissa is set by no frequency: no column
+        return out
+
     @property
     def passed(self):
         """Requirement name to a bool array of verdicts."""
@@ -159,7 +174,7 @@ class BatchResult:
         the margins' phase margins, crossovers and bandwidths (the vocabulary's columns)."""
         import pandas as pd
 
-        cols = requirement_columns(self.requirements, self.requirement_values())
+        cols = requirement_columns(self.requirements, {**self.requirement_values(), **self.requirement_frequencies()})
         for j, a in enumerate(AXES):
             cols[column_name(f"phase_margin_{a}", "deg")] = self.phase_margin_deg[:, j]
             cols[column_name(f"gain_crossover_{a}", "Hz")] = self.gain_crossover_hz[:, j]

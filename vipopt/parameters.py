@@ -187,12 +187,15 @@ def apply_parameters(design, values, source="<parameters>"):
 # ----------------------------------------------------------------------------------------------
 
 def _nan_values(requirements, n):
-    return {r.name: np.full(n, math.nan) for r in requirement_set(requirements)}
+    """NaN values and NaN frequencies (the requirements' ``at_column``) of n points."""
+    rows = requirement_set(requirements)
+    return {**{r.name: np.full(n, math.nan) for r in rows}, **{r.at_column: np.full(n, math.nan) for r in rows if r.at_column}}
 
 
 def _evaluate_single(design, requirements):
     try:
-        return {name: np.array([v]) for name, v in evaluate(design).values().items()}, "ok"
+        ev = evaluate(design)
+        return {name: np.array([v]) for name, v in {**ev.values(), **ev.frequencies()}.items()}, "ok"
     except (ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
         return (_nan_values(requirements, 1),
                 f"failed: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}".rstrip(": "))
@@ -223,7 +226,7 @@ def _evaluate_group(base, names, points, source):
                 result = evaluate_batch(base_g, inputs_from_designs(base_g, [designs[i] for i in valid]),
                                         chunk=len(valid))
             batch = result.requirement_values()
-            for name, v in batch.items():
+            for name, v in {**batch, **result.requirement_frequencies()}.items():
                 values[name][valid] = v
             bad = np.any(np.column_stack([np.isnan(v) for v in batch.values()]), axis=1)
             redo = [i for i, b in zip(valid, bad) if b]

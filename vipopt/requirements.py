@@ -164,6 +164,12 @@ class Requirement:
         return "slack_" + self.column
 
     @property
+    def at_column(self):
+        """Column of the frequency at which the value is set (``gain_margin_x_at_hz``); None for
+        the spectral abscissa, which no frequency sets."""
+        return None if self.group == "stability" else f"{self.name}_at_hz"
+
+    @property
     def pass_column(self):
         return "pass_" + self.name
 
@@ -226,7 +232,8 @@ def requirement_columns(requirements, values):
     ----------
     requirements : Requirements
     values : dict
-        Requirement name to its values (array, one per design or point).
+        Requirement name to its values (array, one per design or point); a requirement's
+        ``at_column`` to the frequencies where they are set, optionally (Hz, NaN where none).
 
     Returns
     -------
@@ -241,6 +248,8 @@ def requirement_columns(requirements, values):
         cols[r.column] = v
         cols[r.slack_column] = np.asarray(r.slack(v), float)
         cols[r.pass_column] = ok
+        if r.at_column is not None and r.at_column in values:
+            cols[r.at_column] = np.asarray(values[r.at_column], float)
         feasible = ok if feasible is None else feasible & ok
     cols["feasible"] = feasible
     return cols
@@ -402,6 +411,10 @@ class Evaluation:
         """Requirement name to its value."""
         return {r.name: r.value for r in self.requirements}
 
+    def frequencies(self):
+        """Requirement ``at_column`` to the frequency at which its value is set (Hz; NaN if none)."""
+        return {r.requirement.at_column: r.freq_hz for r in self.requirements if r.requirement.at_column}
+
     def group_worst(self, group_name):
         """The binding value of a group (see :func:`group_worst`)."""
         return rows_worst(self.requirements, group_name)
@@ -416,6 +429,8 @@ class Evaluation:
             cols[r.column] = [r.value]
             cols[r.requirement.slack_column] = [r.slack]
             cols[r.requirement.pass_column] = [r.passed]
+            if r.requirement.at_column is not None:
+                cols[r.requirement.at_column] = [r.freq_hz]
         cols["feasible"] = [self.feasible]
         for axis, m in self.margins.items():
             cols.update({k: [v] for k, v in margin_columns(axis, m).items()})
