@@ -1,5 +1,5 @@
 """python -m vipopt."""
 
-from .cli import main
+from .cli import entry
 
-raise SystemExit(main())
+entry()

@@ -15,7 +15,7 @@ import sys
 
 from .errors import DesignError
 
-__all__ = ["main"]
+__all__ = ["main", "entry"]
 
 EXAMPLES = """\
 examples:
@@ -334,3 +334,20 @@ def main(argv=None):
         print(f"vipopt: internal error: {type(exc).__name__}: {first} (set VIPOPT_DEBUG=1 for the traceback; "
               "please report it)", file=sys.stderr)
         return 3
+
+
+def entry():
+    """The ``vipopt`` command: :func:`main`, then exit with its code.
+
+    After a Ctrl-C the process ends at once with 130 (stdout and stderr flushed, the results
+    folders already restored): a library imported when the signal came may have left its own
+    SIGINT handling behind, which turned the exit into death by SIGINT during interpreter
+    shutdown (seen when the signal came 0.6 s after start, during scipy's imports).
+    """
+    code = main()
+    if code == 130:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(130)
+    sys.exit(code)
+

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from ..errors import DesignError
 from ..analysis import response_grid_hz
 from ..design import DIRECTIONS
 from ..analysis import torque_deviations
@@ -33,9 +34,26 @@ OPTIONS = (
 )
 
 
+#: Fewest frequencies of a transmissibility table (its figure needs a curve).
+MIN_POINTS = 20
+
+
 def parse(options, design, source, section):
-    """Refuse a reversed frequency range."""
+    """Refuse a reversed frequency range, one that misses a requirement's band edge (the
+    figures draw both bands), and fewer than :data:`MIN_POINTS` frequencies."""
     require_increasing(options, "freq_min_hz", "freq_max_hz", source, section)
+    req = design.requirements
+    if not options["freq_min_hz"] < req.torque_band_max_hz:
+        raise DesignError(f"expected freq_min_hz below the torque band edge ({req.torque_band_max_hz:g} Hz), so that "
+                          f"the figures show that requirement, found {options['freq_min_hz']!r}", source,
+                          f"[{section}] freq_min_hz")
+    if not options["freq_max_hz"] > req.isolation_band_min_hz:
+        raise DesignError(f"expected freq_max_hz above the isolation band edge ({req.isolation_band_min_hz:g} Hz), so "
+                          f"that the figures show that requirement, found {options['freq_max_hz']!r}", source,
+                          f"[{section}] freq_max_hz")
+    if options["points"] < MIN_POINTS:
+        raise DesignError(f"expected at least {MIN_POINTS} points, found {options['points']}", source,
+                          f"[{section}] points")
     return options
 
 
