@@ -169,3 +169,11 @@ def test_plot_warns_about_nan_or_inf_cells_the_run_did_not_write(folder, capsys)
     assert code == 0
     assert err.count("\n") == 1 and err.startswith("vipopt: warning: ") and "sweep.csv: " in err
     assert f"{int((~np.isfinite(table.select_dtypes('number').to_numpy(float))).sum())} cells are NaN or infinite" in err
+
+
+def test_a_symlink_loop_as_the_design_of_a_study_is_one_line(folder, capsys):
+    """design = "loop.toml", a link to itself, was exit 3 (Path.resolve raised RuntimeError: Symlink loop)."""
+    os.symlink("loop.toml", folder / "loop.toml")
+    study = _study(folder, "evaluate", "", design="loop.toml")
+    _one_line_exit_2(*_run_in_process(capsys, "run", study, "--results-dir", folder / "r"), "cannot read the design file")
+    assert not (folder / "r").exists()

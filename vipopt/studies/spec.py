@@ -102,7 +102,10 @@ def load_study(path):
     for key in data:
         if key not in ("study", kind):
             raise DesignError(f"unknown section; a '{kind}' study allows [study] and [{kind}]", src, f"[{key}]")
-    design_path = (path.parent / head["design"]).resolve()
+    try:
+        design_path = (path.parent / head["design"]).resolve()
+    except RuntimeError:  # a symlink loop (Python < 3.13); reading it below is the one line
+        design_path = (path.parent / head["design"]).absolute()
     design = load_design(design_path)
     spec = KINDS[kind]
     options = read_table(spec.options, data.get(kind, {}), src, kind)
