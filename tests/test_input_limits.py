@@ -177,3 +177,17 @@ def test_a_symlink_loop_as_the_design_of_a_study_is_one_line(folder, capsys):
     study = _study(folder, "evaluate", "", design="loop.toml")
     _one_line_exit_2(*_run_in_process(capsys, "run", study, "--results-dir", folder / "r"), "cannot read the design file")
     assert not (folder / "r").exists()
+
+
+@pytest.mark.parametrize("where", ["design", "key", "argv"])
+def test_a_newline_in_a_path_or_key_stays_one_line(folder, capsys, where):
+    """design = "design.toml\\n" and a quoted key "a\\nb" printed the error over two lines."""
+    if where == "design":
+        argv = ("run", _study(folder, "evaluate", "", design="design.toml\\n"), "--results-dir", folder / "r")
+    elif where == "key":
+        argv = ("run", _study(folder, "evaluate", '"a\\nb" = 1'), "--results-dir", folder / "r")
+    else:
+        argv = ("check", str(folder / "design.toml") + "\nx")
+    code, err = _run_in_process(capsys, *argv)
+    _one_line_exit_2(code, err, "\\n")
+    assert not (folder / "r").exists()

@@ -29,6 +29,7 @@ class DesignError(VipoptError, ValueError):
         self.source = None if source is None else str(source)
         self.key = key
         self.detail = message
-        parts = [p for p in (self.source, key) if p]
+        # a path or key with a newline or another unprintable character is quoted: still one line
+        parts = [p if p.isprintable() else repr(p) for p in (self.source, key) if p]
         prefix = ": ".join(parts)
         super().__init__(f"{prefix}: {message}" if prefix else message)
