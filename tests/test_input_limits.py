@@ -191,3 +191,14 @@ def test_a_newline_in_a_path_or_key_stays_one_line(folder, capsys, where):
     code, err = _run_in_process(capsys, *argv)
     _one_line_exit_2(code, err, "\\n")
     assert not (folder / "r").exists()
+
+
+def test_a_subnormal_strut_stiffness_is_a_numerical_failure_without_warnings(folder):
+    """stiffness_n_per_m = 5e-324 (positive, so accepted) printed a NumPy RuntimeWarning (0 / 0 in the
+    modal damping ratios) before the numerical-failure line."""
+    text = (folder / "design.toml").read_text()
+    old = "stiffness_n_per_m = [150000.0, 150000.0, 150000.0, 150000.0, 150000.0, 150000.0]"
+    assert old in text
+    (folder / "design.toml").write_text(text.replace(old, "stiffness_n_per_m = [5e-324, 5e-324, 5e-324, 5e-324, 5e-324, 5e-324]"))
+    code, err = _vipopt("check", folder / "design.toml")
+    assert code in (0, 1, 2) and "Warning" not in err and err.count("\n") <= 1, err

@@ -50,7 +50,8 @@ def modal_frequencies(model):
     # an overdamped mode gives two real eigenvalues; keep every eigenvalue with Im >= 0 once
     order = np.argsort(np.abs(lam))
     lam = lam[order]
-    return np.abs(lam) / TWO_PI, np.where(np.abs(lam) > 0, -lam.real / np.abs(lam), 1.0)
+    mag = np.abs(lam)
+    return mag / TWO_PI, np.divide(-lam.real, mag, out=np.ones_like(mag), where=mag > 0)
 
 
 def undamped_modes(model):
