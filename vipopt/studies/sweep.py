@@ -144,8 +144,10 @@ def plot_sweep(table, meta, out):
             ax.contour(xs, ys, finite, levels=[0.0], colors=color, linewidths=1.8)
             handles.append(Line2D([], [], color=color, label=f"{g.name.replace('_', ' ')} limit"))
     base = meta.get("base_values", {})
-    if base.get(axes[0]["parameter"]) is not None and base.get(axes[1]["parameter"]) is not None:
-        ax.plot(base[axes[0]["parameter"]], base[axes[1]["parameter"]], "k*", ms=12)
+    bx, by = base.get(axes[0]["parameter"]), base.get(axes[1]["parameter"])
+    # marked where it lies on the grid (a base far outside, such as 5e-324 N/m, broke the log axis)
+    if bx is not None and by is not None and xs.min() <= bx <= xs.max() and ys.min() <= by <= ys.max():
+        ax.plot(bx, by, "k*", ms=12)
         handles.append(Line2D([], [], color="k", marker="*", ls="", ms=10, label="base design"))
     ax.set_xscale("log" if axes[0]["scale"] == "log" else "linear")
     ax.set_yscale("log" if axes[1]["scale"] == "log" else "linear")
