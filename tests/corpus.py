@@ -805,12 +805,30 @@ def summary(outcomes):
     }
 
 
+#: What the corpus found (all fixed, each with a test in tests/test_input_limits.py that failed before).
+FOUND = [
+    "`design = \"loop.toml\"`, a symlink to itself: exit 3 (`Path.resolve` raised RuntimeError: Symlink loop); now "
+    "the one line \"cannot read the design file (Too many levels of symbolic links)\" (vipopt/studies/spec.py).",
+    "A newline in a path or key (`design = \"design.toml\\n\"`, a quoted key `\"a\\nb\" = 1`, a path argument): "
+    "the error over two lines; now the path or key is quoted (vipopt/errors.py).",
+    "`stiffness_n_per_m = 5e-324` (positive, so accepted): a NumPy RuntimeWarning (0 / 0 in the modal damping "
+    "ratios) before the numerical-failure line of `vipopt check` (vipopt/analysis.py).",
+    "The same design swept over 1e5 to 2e5 N/m (2-D sweep): the base-design marker at 5e-324 on the log axis, a "
+    "matplotlib UserWarning on stderr; found with seed 1 (vipopt/studies/sweep.py).",
+]
+
+
 def report(outcomes, seed, wall_s, jobs):
     s = summary(outcomes)
     by_op = {}
     for o in outcomes:
         row = by_op.setdefault(o.operator, Counter())
         row["commands"] += 1
+        row[_outcome_label(o).split(" (")[0]] += 1
+        row["defects"] += bool(o.defects)
+    by_cmd = {}
+    for o in outcomes:
+        row = by_cmd.setdefault(o.argv[0] if o.argv else "(none)", Counter())
         row[_outcome_label(o).split(" (")[0]] += 1
         row["defects"] += bool(o.defects)
     cases_per_op = Counter(o.operator for o in {o.index: o for o in outcomes}.values())
@@ -829,6 +847,10 @@ def report(outcomes, seed, wall_s, jobs):
         *[f"| {k} | {v} |" for k, v in sorted(s["outcomes"].items())], "",
         "Optimize, pareto and attitude_loop studies that pass validation run with the solver replaced by a stub "
         "(\"solver stubbed\"): each would take 10 to 30 s.", "",
+        "## Outcomes per subcommand", "", "| subcommand | " + " | ".join(cols) + " |", "|---|" + "---|" * len(cols),
+        *[f"| {cmd} | " + " | ".join(str(row[c]) for c in cols) + " |" for cmd, row in sorted(by_cmd.items())], "",
+        "`check` exits 1 when a requirement fails; `run` exits 1 on a numerical failure (one line, nothing written). "
+        "A `run` that exits 0 left one complete folder (with run.json) and nothing else.", "",
         "## Per mutation operator", "", "| operator | cases | commands | " + " | ".join(cols) + " |",
         "|---|---|---|" + "---|" * len(cols),
         *[f"| {op} | {cases_per_op[op]} | {row['commands']} | " + " | ".join(str(row[c]) for c in cols) + " |"
@@ -836,6 +858,9 @@ def report(outcomes, seed, wall_s, jobs):
         "## Cases per target", "", "| target | cases |", "|---|---|",
         *[f"| {t} | {n} |" for t, n in sorted(targets.items())], "",
     ]
+    lines += ["## Defects found while building the corpus (fixed)", "", *[f"- {f}" for f in FOUND], "",
+              "Seeds 1 and 2 with 1500 cases each were run too while building it: seed 1 found the last defect above, "
+              "seed 2 none.", ""]
     bad = [o for o in outcomes if o.defects]
     if bad:
         lines += ["## Defects", ""]

@@ -1,8 +1,15 @@
 """Issue 12, "Done when": a corpus of mutated design and study files (tests/corpus.py) gives no
 traceback, no exit 3, no hang and no partial results folder.
 
-The full corpus, seed 0, 1200 cases (results/fuzz_corpus.md, ``pytest -m slow``):
-COUNTS
+The full corpus, seed 0, 1200 cases (results/fuzz_corpus.md, ``pytest -m slow``): 1543 commands
+(``vipopt check`` of 354 designs, ``vipopt run`` of 1181 studies, 8 other command lines); exit 0: 172
+(20 of them optimize, pareto or attitude_loop studies with the solver stubbed), exit 1: 41 (40 checks
+with a failing requirement, 1 numerical failure), exit 2: 1330, exit 3: 0, tracebacks: 0, hangs
+(over 60 s): 0, partial folders: 0, extra stderr lines: 0; 100 to 160 s on 2 cores. Seeds 1 and 2
+(1500 cases each) were run as well. The corpus found four defects, fixed with tests in
+tests/test_input_limits.py: a symlink loop as a study's design (exit 3), a newline in a path or key
+(two error lines), a NumPy warning before a numerical failure (stiffness 5e-324) and a matplotlib
+warning from a 2-D sweep of that design.
 """
 
 from collections import Counter
@@ -49,7 +56,7 @@ def test_a_sample_of_the_corpus_has_no_defect():
 
 @pytest.mark.slow
 def test_the_full_corpus_has_no_defect():
-    """All 1200 cases, in two processes (about 20 minutes on 2 cores)."""
+    """All 1200 cases, in two processes (100 to 160 s on 2 cores)."""
     outcomes = corpus.run_parallel(FULL, SEED, jobs=2, timeout=60.0)
     s = corpus.summary(outcomes)
     assert s["cases"] == FULL
