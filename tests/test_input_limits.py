@@ -189,3 +189,50 @@ def test_one_array_of_200_modes_answers():
     """3 min 25 s for vipopt check on the reference machine."""
     ev = vipopt.evaluate(_one_array_of(200))
     assert len(ev.natural_frequencies_hz) >= 200 and all(np.isfinite(r.value) for r in ev.requirements[:9])
+
+
+def test_a_symlink_loop_as_the_design_of_a_study_is_one_line(folder, capsys):
+    """design = "loop.toml", a link to itself, was exit 3 (Path.resolve raised RuntimeError: Symlink loop)."""
+    os.symlink("loop.toml", folder / "loop.toml")
+    study = _study(folder, "evaluate", "", design="loop.toml")
+    _one_line_exit_2(*_run_in_process(capsys, "run", study, "--results-dir", folder / "r"), "cannot read the design file")
+    assert not (folder / "r").exists()
+
+
+@pytest.mark.parametrize("where", ["design", "key", "argv"])
+def test_a_newline_in_a_path_or_key_stays_one_line(folder, capsys, where):
+    """design = "design.toml\\n" and a quoted key "a\\nb" printed the error over two lines."""
+    if where == "design":
+        argv = ("run", _study(folder, "evaluate", "", design="design.toml\\n"), "--results-dir", folder / "r")
+    elif where == "key":
+        argv = ("run", _study(folder, "evaluate", '"a\\nb" = 1'), "--results-dir", folder / "r")
+    else:
+        argv = ("check", str(folder / "design.toml") + "\nx")
+    code, err = _run_in_process(capsys, *argv)
+    _one_line_exit_2(code, err, "\\n")
+    assert not (folder / "r").exists()
+
+
+def test_a_subnormal_strut_stiffness_is_a_numerical_failure_without_warnings(folder):
+    """stiffness_n_per_m = 5e-324 (positive, so accepted) printed a NumPy RuntimeWarning (0 / 0 in the
+    modal damping ratios) before the numerical-failure line."""
+    text = (folder / "design.toml").read_text()
+    old = "stiffness_n_per_m = [150000.0, 150000.0, 150000.0, 150000.0, 150000.0, 150000.0]"
+    assert old in text
+    (folder / "design.toml").write_text(text.replace(old, "stiffness_n_per_m = [5e-324, 5e-324, 5e-324, 5e-324, 5e-324, 5e-324]"))
+    code, err = _vipopt("check", folder / "design.toml")
+    assert code in (0, 1, 2) and "Warning" not in err and err.count("\n") <= 1, err
+
+
+@pytest.mark.parametrize("axes", ["x", "xy"])
+def test_a_base_design_far_outside_the_sweep_draws_without_warnings(folder, axes):
+    """A design with stiffness_n_per_m = 5e-324 swept over 1e5 to 2e5 N/m drew its base-design marker at
+    5e-324 on the log axis: matplotlib's "Attempt to set non-positive xlim" UserWarning on stderr."""
+    text = (folder / "design.toml").read_text()
+    old = "stiffness_n_per_m = [150000.0, 150000.0, 150000.0, 150000.0, 150000.0, 150000.0]"
+    (folder / "design.toml").write_text(text.replace(old, "stiffness_n_per_m = [5e-324, 5e-324, 5e-324, 5e-324, 5e-324, 5e-324]"))
+    y = '\ny = { parameter = "array_damping_ratio", values = [0.01, 0.02], scale = "linear" }' if axes == "xy" else ""
+    study = _study(folder, "sweep", 'backend = "serial"\nx = ' + SWEEP_AXIS.format(3) + y)
+    code, err = _vipopt("run", study, "--results-dir", folder / "r", "--quiet")
+    assert code == 0 and err == "", err
+    assert (folder / "r" / "n" / "run.json").is_file()
