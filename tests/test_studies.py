@@ -55,7 +55,9 @@ def _shrink(study):
     return dataclasses.replace(study, options=o)
 
 
-@pytest.mark.parametrize("path", STUDIES, ids=[p.stem for p in STUDIES])
+# the attitude study's small run is tests/test_attitude_study.py's; here it runs with -m slow
+@pytest.mark.parametrize("path", [pytest.param(p, marks=pytest.mark.slow) if p.stem == "attitude_loop" else p
+                                  for p in STUDIES], ids=[p.stem for p in STUDIES])
 def test_every_study_runs_on_a_small_grid(path, tmp_path):
     study = _shrink(load_study(path))
     out = run_study(study, tmp_path, quiet=True)
