@@ -124,39 +124,40 @@ class BatchResult:
     def __repr__(self):
         return f"BatchResult({len(self)} designs, {int(self.feasible.sum())} feasible)"
 
+    def _per_requirement(self, isolation, torque, gain_margin, stability):
+        """Requirement to its column of the per-member arrays (N x 6 directions, N x 3 torque
+        members, N x 3 axes, N); a group given as None has no entry."""
+        torque_members = group("torque").members(self.requirements)
+        out = {}
+        for r in requirement_set(self.requirements):
+            if r.group == "isolation":
+                source = None if isolation is None else isolation[:, DIRECTIONS.index(r.member)]
+            elif r.group == "torque":
+                source = None if torque is None else torque[:, torque_members.index(r.member)]
+            elif r.group == "gain_margin":
+                source = None if gain_margin is None else gain_margin[:, AXES.index(r.member)]
+            else:
+                source = stability
+            if source is not None:
+                out[r] = source
+        return out
+
     def requirement_values(self):
         """Requirement name (:func:`vipopt.requirements.requirement_set`) to its N values.
 
         As in the single-design path, an unstable closed loop has no gain margin (-inf).
         """
-        stable = self.spectral_abscissa < 0
-        torque_members = group("torque").members(self.requirements)
-        values = {}
-        for r in requirement_set(self.requirements):
-            if r.group == "isolation":
-                values[r.name] = self.isolation_peak[:, DIRECTIONS.index(r.member)]
-            elif r.group == "torque":
-                values[r.name] = self.torque_deviation[:, torque_members.index(r.member)]
-            elif r.group == "gain_margin":
-                values[r.name] = gain_margin_value(self.gain_margin_db[:, AXES.index(r.member)], stable)
-            else:
-                values[r.name] = self.spectral_abscissa
-        return values
+        gain_margin = gain_margin_value(self.gain_margin_db, (self.spectral_abscissa < 0)[:, None])
+        values = self._per_requirement(self.isolation_peak, self.torque_deviation, gain_margin, self.spectral_abscissa)
+        return {r.name: v for r, v in values.items()}
 
     def requirement_frequencies(self):
         """Requirement ``at_column`` to the N frequencies at which the values are set (Hz): the band
-        peak's, the phase crossover of the gain margin, NaN for the spectral abscissa."""
-        torque_members = group("torque").members(self.requirements)
-        out = {}
-        for r in requirement_set(self.requirements):
-            if r.group == "isolation":
-                out[r.at_column] = self.isolation_peak_freq_hz[:, DIRECTIONS.index(r.member)]
-            elif r.group == "torque":
-                out[r.at_column] = self.torque_deviation_freq_hz[:, torque_members.index(r.member)]
-            elif r.group == "gain_margin":
-                out[r.at_column] = self.phase_crossover_hz[:, AXES.index(r.member)]
-            # the spectral abscissa is set by no frequency: no column
-        return out
+        peak's, the torque extremum's, the phase crossover of the gain margin; the spectral
+        abscissa, which no frequency sets, has none."""
+        freqs = self._per_requirement(self.isolation_peak_freq_hz, self.torque_deviation_freq_hz,
+                                      self.phase_crossover_hz, None)
+        return {r.at_column: v for r, v in freqs.items()}
 
     @property
     def passed(self):

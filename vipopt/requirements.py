@@ -404,8 +404,7 @@ class Evaluation:
     def limiting_requirement(self):
         """Name of the requirement with the smallest slack relative to its limit (the one that
         binds first, or fails worst); None when every value is NaN."""
-        rows = [r for r in self.requirements if not math.isnan(r.relative_slack)]
-        return min(rows, key=lambda r: r.relative_slack).name if rows else None
+        return limiting_requirement(self.requirements)
 
     def values(self):
         """Requirement name to its value."""
@@ -510,6 +509,17 @@ def evaluate(design, model=None, loop_model=None):
                       results, diagnoses=diagnose(design, model, loop, results))
 
 
+def limiting_requirement(results):
+    """Name of the result with the smallest slack relative to its limit; None when all are NaN.
+
+    Parameters
+    ----------
+    results : sequence of RequirementResult
+    """
+    rows = [r for r in results if not math.isnan(r.relative_slack)]
+    return min(rows, key=lambda r: r.relative_slack).name if rows else None
+
+
 #: A stable closed loop whose slowest pole decays slower than this (1/s) is remarked on.
 SLOW_POLE_PER_S = 1e-3
 
@@ -539,8 +549,7 @@ def diagnose(design, model, loop, results):
     from .design import Controller
 
     out = []
-    rows = [r for r in results if not math.isnan(r.relative_slack)]
-    limiting = min(rows, key=lambda r: r.relative_slack).name if rows else None
+    limiting = limiting_requirement(results)
     G0 = None
     for r in results:
         if r.group == "torque" and (not r.passed or r.name == limiting):
