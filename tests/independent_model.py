@@ -12,10 +12,19 @@ It builds the model a different way from the paper's closed-form blocks (Eqs. 7-
 - the cantilever modes come from the roots of cos(b) cosh(b) = -1, normalised numerically;
 - the transmissibility comes from a direct solve of (-w^2 M + j w C + K) X = B at each frequency.
 
+Three-parameter (Zener, relaxation) struts: a spring k_s,i in series with the damper c_i, both in
+parallel with the spring k_i. With the elongation e_i and the damper's elongation delta_i (a
+massless internal node), the tension is f_i = k_i e_i + k_s,i (e_i - delta_i) with
+c_i delta_i' = k_s,i (e_i - delta_i). The direct solve eliminates delta_i: each strut has the
+complex stiffness z_i(j w) = k_i + j w c_i / (1 + j w c_i / k_s,i) = k_i + k_s,i c_i j w /
+(k_s,i + c_i j w), which is k_i + j w c_i exactly when k_s,i = inf (two-parameter strut).
+:func:`state_space` keeps delta_i as a state instead (an explicit first-order realisation that
+does not use z_i), so the two forms check each other.
+
 Sketch (body frame, z up)::
 
           o_u + p_i  ____payload____   t, th_p
-                     \\  /\\  /\\  /      six axial spring-dashpots k_i, c_i
+                     \\  /\\  /\\  /      six axial struts: k_i beside (c_i in series with k_s,i)
           o_b + r_db + q_i ~~base~~
                       [   bus   ]==== panel (array frame: span along y, normal along x)
                         o_b           b, th_b; q_f relative to the bus (hybrid coordinates)
@@ -37,6 +46,9 @@ __all__ = [
     "beam_shape",
     "oracle_model",
     "rigid_motion_basis",
+    "state_space",
+    "state_space_transmissibility",
+    "strut_complex_stiffness",
     "transmissibility",
     "natural_frequencies_hz",
 ]
@@ -127,6 +139,10 @@ def _panel_points(array, n_span, n_width):
 class OracleModel:
     """Second-order model M x'' + C x' + K x = B u, output y = W diag(k + c d/dt) J x.
 
+    With three-parameter struts (finite ``ks``), C and K still hold the struts as if they were
+    two-parameter (k_i and c_i in parallel); :func:`transmissibility` replaces each strut's
+    k_i + j w c_i by z_i(j w), and :func:`state_space` uses ``K_arrays`` and ``C_arrays``.
+
     Attributes
     ----------
     M, C, K : ndarray, shape (n, n)
@@ -138,6 +154,10 @@ class OracleModel:
         Unit wrench on the bus per unit strut tension: [s_i; (r_db + q_i) x s_i].
     k, c : ndarray, shape (N,)
         Strut stiffness (N/m) and damping (N s/m).
+    ks : ndarray, shape (N,)
+        Series stiffness k_s,i of each strut's damper (N/m); inf for a two-parameter strut.
+    C_arrays, K_arrays : ndarray, shape (n, n)
+        The arrays' modal damping and stiffness alone (no strut terms).
     """
 
     M: np.ndarray
@@ -148,6 +168,13 @@ class OracleModel:
     W: np.ndarray
     k: np.ndarray
     c: np.ndarray
+    ks: np.ndarray = None
+    C_arrays: np.ndarray = None
+    K_arrays: np.ndarray = None
+
+    def __post_init__(self):
+        if self.ks is None:
+            self.ks = np.full(len(self.k), np.inf)
 
 
 def _rigid_body_mass(mass, inertia_cm, cm_offset):
@@ -214,7 +241,18 @@ def _rigid_complement_projector(design):
     return np.eye(RIGID_DOF) - T @ np.linalg.solve(T.T @ T, T.T)
 
 
-def oracle_model(design, n_span=48, n_width=6):
+def _series_stiffness(design, count):
+    """k_s,i from the design: its series stiffness for three-parameter struts, else inf."""
+    s = design.struts
+    model = getattr(s, "model", "two_parameter")
+    if model == "two_parameter":
+        return np.full(count, np.inf)
+    if model != "three_parameter":
+        raise ValueError(f"unknown strut model {model!r}")
+    return np.broadcast_to(np.asarray(s.series_stiffness_n_per_m, float), (count,)).copy()
+
+
+def oracle_model(design, n_span=48, n_width=6, series_stiffness_n_per_m=None):
     """Build the oracle model of a design.
 
     Parameters
@@ -222,6 +260,9 @@ def oracle_model(design, n_span=48, n_width=6):
     design : vipopt.design.Design
     n_span, n_width : int
         Gauss points per panel along the span and the width.
+    series_stiffness_n_per_m : float or array_like, optional
+        k_s,i (N/m; inf: a two-parameter strut), in place of what the design says (its
+        ``struts.series_stiffness_n_per_m`` for ``struts.model = "three_parameter"``, else inf).
     """
     arrays = tuple(design.arrays)
     n_modes = [len(a.frequencies_hz) for a in arrays]
@@ -258,9 +299,18 @@ def oracle_model(design, n_span=48, n_width=6):
         C[sl, sl] += np.diag(2 * zeta * omega)
         start += m
 
+    K_arrays, C_arrays = K.copy(), C.copy()
     s = design.struts
     k = np.asarray(s.stiffness_n_per_m, float)
     c = np.asarray(s.damping_n_s_per_m, float)
+    if series_stiffness_n_per_m is None:
+        ks = _series_stiffness(design, len(k))
+    else:
+        ks = np.broadcast_to(np.asarray(series_stiffness_n_per_m, float), k.shape).copy()
+    if not np.all(ks > 0):
+        raise ValueError(f"series stiffness must be positive, found {ks}")
+    if np.any(np.isfinite(ks) & ~(c > 0)):
+        raise ValueError("a three-parameter strut needs c > 0")
     J = np.zeros((s.count, n))
     J[:, :RIGID_DOF] = _elongation_rows(design) @ _rigid_complement_projector(design)
     K += J.T @ (k[:, None] * J)
@@ -276,19 +326,91 @@ def oracle_model(design, n_span=48, n_width=6):
 
     B = np.zeros((n, 6))
     B[0:6, 0:6] = np.eye(6)
-    return OracleModel(M=M, C=C, K=K, B=B, J=J, W=W, k=k, c=c)
+    return OracleModel(M=M, C=C, K=K, B=B, J=J, W=W, k=k, c=c, ks=ks, C_arrays=C_arrays, K_arrays=K_arrays)
+
+
+def strut_complex_stiffness(k, c, ks, omega_rad_s):
+    """z(j w) = k + k_s c j w / (k_s + c j w) (N/m), written k + j w c / (1 + j w c / k_s).
+
+    The second form is exactly k + j w c for k_s = inf (j w c / inf = 0), with no special case.
+    """
+    jwc = 1j * omega_rad_s * np.asarray(c, float)
+    return np.asarray(k, float) + jwc / (1.0 + jwc / np.asarray(ks, float))
 
 
 def transmissibility(model, freq_hz):
-    """G(j w) = F_e / u by direct solves, shape (n_freq, 6, 6), rows outputs, columns inputs."""
+    """G(j w) = F_e / u by direct solves, shape (n_freq, 6, 6), rows outputs, columns inputs.
+
+    Each strut enters through its complex stiffness z_i(j w) (:func:`strut_complex_stiffness`):
+    (-w^2 M + j w C + K + J^T diag(z - k - j w c) J) X = B, tension z_i (J X)_i. For
+    two-parameter struts z - k - j w c is exactly zero, so the solve is the two-parameter one.
+    """
     freq_hz = np.atleast_1d(np.asarray(freq_hz, float))
     out = np.empty((len(freq_hz), 6, 6), complex)
     for i, f in enumerate(freq_hz):
         w = 2 * np.pi * f
+        z = strut_complex_stiffness(model.k, model.c, model.ks, w)
         Z = -w**2 * model.M + 1j * w * model.C + model.K
+        extra = z - (model.k + 1j * w * model.c)
+        if np.any(extra != 0):
+            Z = Z + model.J.T @ (extra[:, None] * model.J)
         X = np.linalg.solve(Z, model.B)
-        tension = (model.k + 1j * w * model.c)[:, None] * (model.J @ X)
+        tension = z[:, None] * (model.J @ X)
         out[i] = model.W @ tension
+    return out
+
+
+def state_space(model):
+    """First-order realisation (A, B, C, D) with each damper's elongation delta_i as a state.
+
+    States [x (n), v = x' (n), delta_i (one per strut of finite k_s,i)]; it does not use z(s):
+
+        x' = v
+        M v' = B u - K_arrays x - C_arrays v - J^T f
+        c_i delta_i' = k_s,i (e_i - delta_i),     e = J x
+        f_i = k_i e_i + k_s,i (e_i - delta_i)      (finite k_s,i)
+        f_i = k_i e_i + c_i e_i'                   (k_s,i = inf: two-parameter strut)
+        y = W f
+
+    Returns
+    -------
+    A, B, C, D : ndarray
+        Shapes (2n + d, 2n + d), (2n + d, 6), (6, 2n + d), (6, 6).
+    """
+    M, J = model.M, model.J
+    n = M.shape[0]
+    finite = np.isfinite(model.ks)
+    nd = int(finite.sum())
+    ks = np.where(finite, model.ks, 0.0)
+    cv = np.where(finite, 0.0, model.c)  # dashpot on the elongation rate: two-parameter struts only
+    Fx = (model.k + ks)[:, None] * J  # f = Fx x + Fv v + Fd delta
+    Fv = cv[:, None] * J
+    Fd = np.zeros((len(model.k), nd))
+    Fd[np.flatnonzero(finite), np.arange(nd)] = -model.ks[finite]
+    Minv = np.linalg.inv(M)
+    A = np.zeros((2 * n + nd, 2 * n + nd))
+    A[:n, n:2 * n] = np.eye(n)
+    A[n:2 * n, :n] = -Minv @ (model.K_arrays + J.T @ Fx)
+    A[n:2 * n, n:2 * n] = -Minv @ (model.C_arrays + J.T @ Fv)
+    A[n:2 * n, 2 * n:] = -Minv @ (J.T @ Fd)
+    rate = model.ks[finite] / model.c[finite]  # k_s / c (1/s)
+    A[2 * n:, :n] = rate[:, None] * J[finite]
+    A[2 * n:, 2 * n:] = -np.diag(rate)
+    B = np.zeros((2 * n + nd, model.B.shape[1]))
+    B[n:2 * n] = Minv @ model.B
+    C = model.W @ np.hstack([Fx, Fv, Fd])
+    D = np.zeros((C.shape[0], B.shape[1]))
+    return A, B, C, D
+
+
+def state_space_transmissibility(model, freq_hz):
+    """G(j w) = C (j w I - A)^-1 B + D from :func:`state_space`, shape (n_freq, 6, 6)."""
+    A, B, C, D = state_space(model)
+    freq_hz = np.atleast_1d(np.asarray(freq_hz, float))
+    out = np.empty((len(freq_hz), C.shape[0], B.shape[1]), complex)
+    eye = np.eye(A.shape[0])
+    for i, f in enumerate(freq_hz):
+        out[i] = C @ np.linalg.solve(2j * np.pi * f * eye - A, B) + D
     return out
 
 
