@@ -389,6 +389,19 @@ def test_asymmetric_design_matches_oracle():
     assert _rel(transmissibility(oracle_model(design, series_stiffness_n_per_m=np.inf), f), G_ref).max() > 0.05
 
 
+def test_zero_frequency_is_the_rigid_body_share():
+    """At 0 Hz no strut force depends on the strut model (z(0) = k and the load is shared by the
+    masses alone), so G(0) of the three-parameter design is the two-parameter one: the flexible
+    method is exact at 0 Hz (docs/model.md, "Free-floating realisation") with the dampers' nodes
+    too."""
+    design = asymmetric_design()
+    two = design.replace(struts=dataclasses.replace(
+        design.struts, model="two_parameter", series_stiffness_n_per_m=np.full(6, np.inf)))
+    G0 = frequency_response(build_model(design), [0.0])[0]
+    G0_two = frequency_response(build_model(two), [0.0])[0]
+    assert_allclose(G0, G0_two, rtol=0, atol=1e-10 * np.abs(G0_two).max())
+
+
 def test_isolation_requirement_of_a_three_parameter_design_matches_oracle():
     """The isolation values that ``evaluate`` reports (exact band peak above 100 Hz) equal the
     oracle's |G_ii| maximised over 100 Hz to 20 kHz (grid, then Brent)."""
@@ -487,40 +500,47 @@ def test_cli_check_and_evaluate_run_on_a_three_parameter_design(tmp_path, capsys
     out = capsys.readouterr()
     assert code in (0, 1) and "Traceback" not in out.err
     assert ("FAIL" in out.out) == (code == 1)
+    assert main(["show", str(path)]) == 0  # every default written out, and it reads back
+    shown = design_from_dict(tomllib.loads(capsys.readouterr().out), "<show>")
+    assert shown.struts.model == "three_parameter"
+    assert_allclose(shown.struts.series_stiffness_n_per_m, KS_PER_STRUT, rtol=0)
 
 
+# Each refusal names the key and what was expected; "unknown key" (today's answer to both new
+# keys, whose message lists damping_n_s_per_m among the allowed keys) does not count.
 BAD = {
     "series stiffness beside the default two-parameter model": (
-        _struts_text(KS_TEXT), "series_stiffness_n_per_m"),
+        _struts_text(KS_TEXT), ("series_stiffness_n_per_m", "model")),
     "series stiffness beside model = two_parameter": (
-        _struts_text('model = "two_parameter"', KS_TEXT), "series_stiffness_n_per_m"),
+        _struts_text('model = "two_parameter"', KS_TEXT), ("series_stiffness_n_per_m", "model")),
     "three_parameter without series stiffness": (
-        _struts_text('model = "three_parameter"'), "series_stiffness_n_per_m"),
+        _struts_text('model = "three_parameter"'), ("series_stiffness_n_per_m",)),
     "negative series stiffness": (
         _struts_text('model = "three_parameter"', "series_stiffness_n_per_m = -600000.0"),
-        "[struts] series_stiffness_n_per_m"),
+        ("[struts] series_stiffness_n_per_m", "positive")),
     "one negative series stiffness": (
         _struts_text('model = "three_parameter"', KS_TEXT.replace("900000.0", "-900000.0")),
-        "[struts] series_stiffness_n_per_m"),
+        ("[struts] series_stiffness_n_per_m", "positive")),
     "zero series stiffness": (
         _struts_text('model = "three_parameter"', "series_stiffness_n_per_m = 0.0"),
-        "[struts] series_stiffness_n_per_m"),
+        ("[struts] series_stiffness_n_per_m", "positive")),
     "nan series stiffness": (
         _struts_text('model = "three_parameter"', "series_stiffness_n_per_m = nan"),
-        "[struts] series_stiffness_n_per_m"),
+        ("[struts] series_stiffness_n_per_m",)),
     "five series stiffnesses for six struts": (
         _struts_text('model = "three_parameter"', "series_stiffness_n_per_m = [1e6, 1e6, 1e6, 1e6, 1e6]"),
-        "[struts] series_stiffness_n_per_m"),
+        ("[struts] series_stiffness_n_per_m",)),
     "wrong model name": (
-        _struts_text('model = "zener"', "series_stiffness_n_per_m = 600000.0"), "[struts] model"),
+        _struts_text('model = "zener"', "series_stiffness_n_per_m = 600000.0"),
+        ("[struts] model", "three_parameter", "zener")),
     "model not a string": (
-        _struts_text("model = 3", "series_stiffness_n_per_m = 600000.0"), "[struts] model"),
+        _struts_text("model = 3", "series_stiffness_n_per_m = 600000.0"), ("[struts] model",)),
     "three_parameter with zero damping": (
         _struts_text('model = "three_parameter"', "series_stiffness_n_per_m = 600000.0",
-                     damping="[0.0, 0.0, 0.0, 0.0, 0.0, 0.0]"), "damping_n_s_per_m"),
+                     damping="[0.0, 0.0, 0.0, 0.0, 0.0, 0.0]"), ("damping_n_s_per_m",)),
     "three_parameter with one strut undamped": (
         _struts_text('model = "three_parameter"', "series_stiffness_n_per_m = 600000.0",
-                     damping="[800.0, 800.0, 0.0, 800.0, 800.0, 800.0]"), "damping_n_s_per_m"),
+                     damping="[800.0, 800.0, 0.0, 800.0, 800.0, 800.0]"), ("damping_n_s_per_m",)),
 }
 
 
@@ -528,15 +548,17 @@ BAD = {
 def test_bad_three_parameter_input_is_one_line_exit_2(tmp_path, capsys, what):
     from vipopt.cli import main
 
-    text, fragment = BAD[what]
+    text, fragments = BAD[what]
     path = _write(tmp_path, text)
     code = main(["check", str(path)])
     out = capsys.readouterr()
     assert code == 2, out.err
     assert out.out == ""
     assert out.err.count("\n") == 1 and out.err.startswith("vipopt: error: "), out.err
-    assert str(path) in out.err and fragment in out.err, out.err
-    assert "Traceback" not in out.err
+    assert str(path) in out.err and "Traceback" not in out.err, out.err
+    assert "unknown key" not in out.err, out.err
+    for fragment in fragments:
+        assert fragment in out.err, (fragment, out.err)
 
 
 def test_python_api_refuses_three_parameter_without_damping():
@@ -574,10 +596,17 @@ def test_series_stiffness_parameter_and_alias():
     base = zener(paper_design(), 6e5)
     changed = apply_parameters(base, {"strut_series_stiffness_n_per_m": 4e5})
     assert_allclose(changed.struts.series_stiffness_n_per_m, np.full(6, 4e5), rtol=0)
-    table = evaluate_points(base, ["strut_series_stiffness_n_per_m"], [[3e5], [1.2e6]], backend="serial")
-    assert list(table["status"]) == ["ok", "ok"]
-    for row, ks in zip(table.itertuples(index=False), (3e5, 1.2e6)):
-        single = vipopt.evaluate(base.with_struts(series_stiffness_n_per_m=ks))
-        for r in single.requirements:
-            if r.name.startswith(("isolation_", "torque_deviation_")):
-                assert_allclose(getattr(row, r.name), r.value, rtol=1e-7, err_msg=f"{r.name} at k_s = {ks:g}")
+    sweeps = {"strut_series_stiffness_n_per_m": lambda v: base.with_struts(series_stiffness_n_per_m=v),
+              # batch parameters on a three-parameter base: the batched path must keep its k_s
+              "strut_damping_n_s_per_m": lambda v: base.with_struts(damping_n_s_per_m=v),
+              "strut_stiffness_n_per_m": lambda v: base.with_struts(stiffness_n_per_m=v)}
+    values = {"strut_series_stiffness_n_per_m": (3e5, 1.2e6), "strut_damping_n_s_per_m": (500.0, 1500.0),
+              "strut_stiffness_n_per_m": (1e5, 2e5)}
+    for name, single_design in sweeps.items():
+        table = evaluate_points(base, [name], [[v] for v in values[name]], backend="serial")
+        assert list(table["status"]) == ["ok", "ok"], name
+        for row, v in zip(table.to_dict("records"), values[name]):
+            single = vipopt.evaluate(single_design(v))
+            for r in single.requirements:
+                if r.name.startswith(("isolation_", "torque_deviation_")):
+                    assert_allclose(row[r.name], r.value, rtol=1e-7, err_msg=f"{r.name} at {name} = {v:g}")
