@@ -416,6 +416,42 @@ def test_isolation_requirement_of_a_three_parameter_design_matches_oracle():
         assert_allclose(values[f"isolation_{direction}"], ref, rtol=1e-7, err_msg=direction)
 
 
+def _oracle_bus_rate_phasors(oracle, cmg, gimbal_angles_rad):
+    """Open-loop bus-rate phasors j w theta_b at each rotor harmonic from the oracle's direct
+    solve with z_i(j w); the imbalance wrench on the payload about o_u (Eqs. 5-6)."""
+    from vipopt.cmg import imbalance_phasors
+
+    D = imbalance_phasors(cmg, gimbal_angles_rad)
+    out = []
+    for k, w in enumerate(cmg.rotor_speed_rad_s * cmg.harmonic_numbers):
+        z = strut_complex_stiffness(oracle.k, oracle.c, oracle.ks, w)
+        Z = -w**2 * oracle.M + 1j * w * oracle.C + oracle.K + oracle.J.T @ ((z - oracle.k - 1j * w * oracle.c)[:, None]
+                                                                            * oracle.J)
+        out.append(1j * w * np.linalg.solve(Z, oracle.B @ D[k])[9:12])
+    return np.array(out)
+
+
+def test_time_domain_jitter_of_a_three_parameter_design_matches_oracle():
+    """The time-domain simulation (its own exact discretisation of the structure) carries the
+    dampers' nodes: its steady bus-rate phasor at the rotor frequency (100 Hz) against the
+    oracle's open-loop solve; the 0.5 Hz attitude loop changes it by well under 1 %. Measured on
+    the two-parameter paper design: 8e-4; asserted 1e-2, while three-parameter struts (N = 4)
+    change the phasor by 63 %. The jitter analysis's harmonic solve (no controller) to 1e-7."""
+    from vipopt.simulation import harmonic_rate_response, simulate
+
+    design = zener(paper_design(), 4 * K_STRUT)
+    res = simulate(design, 3.0, mounting="vip", initial_attitude_deg=(0, 0, 0))
+    delta = res.gimbal_angles_rad[-1]
+    oracle = oracle_model(design)
+    ref = _oracle_bus_rate_phasors(oracle, design.cmg, delta)
+    two = _oracle_bus_rate_phasors(oracle_model(design, series_stiffness_n_per_m=np.inf), design.cmg, delta)
+    assert np.all(np.abs(two - ref) > 0.3 * np.abs(ref))  # the check tells the strut models apart
+    sim = res.jitter(2.0).phasors_rad_s
+    assert np.all(np.abs(sim - ref) < 1e-2 * np.abs(ref)), (sim, ref)
+    _, lib = harmonic_rate_response(design, "vip", delta, controller=False)
+    assert_allclose(lib, ref, rtol=1e-7)
+
+
 # ----------------------------------------------------------------------------------------------
 # Design files, the CLI and parameters
 # ----------------------------------------------------------------------------------------------
