@@ -34,7 +34,8 @@ from .control_law import (ControlLaw, bilinear_modal, continuous_closed_loop, co
                           sampled_closed_loop, zoh)
 from .margins import continuous_abscissa, plant_realisation, sampled_abscissa
 from .requirements import LOOP_GROUPS, column_name, group, loop_requirement_value, requirement_columns, requirement_set
-from .structure import first_order, parallel_axis_inertia, parametric_structure, rigid_body_modes
+from .structure import (StrutRelaxation, first_order, parallel_axis_inertia, parametric_structure, relaxation_count,
+                        rigid_body_modes, wrench_output)
 
 __all__ = ["BatchInputs", "BatchResult", "evaluate_batch", "inputs_from_designs"]
 
@@ -60,6 +61,9 @@ class BatchInputs:
         PID gains per axis; the base design's when None.
     derivative_filter_hz : ndarray, shape (N,), optional
         Derivative-filter corner; inf for no filter; the base design's when None.
+    series_stiffness_n_per_m : ndarray, shape (N, n_struts), optional
+        Three-parameter struts' series stiffness (inf: a two-parameter strut); the base design's
+        when None. Needs a base design with ``model = "three_parameter"`` struts.
     """
 
     stiffness_n_per_m: np.ndarray
@@ -71,6 +75,7 @@ class BatchInputs:
     integral_gain_n_m_per_rad_s: np.ndarray | None = None
     derivative_gain_n_m_s_per_rad: np.ndarray | None = None
     derivative_filter_hz: np.ndarray | None = None
+    series_stiffness_n_per_m: np.ndarray | None = None
 
     def __len__(self):
         return len(self.stiffness_n_per_m)
@@ -94,11 +99,19 @@ class BatchInputs:
                else 1.0 / (TWO_PI * np.asarray(self.derivative_filter_hz, float)))
         return ControlLaw(kp, ki, kd, tau, law.period_s, law.delay_periods)
 
+    def series_stiffness(self, base):
+        """The designs' series stiffness, shape (N, n_struts), or None for two-parameter struts."""
+        if self.series_stiffness_n_per_m is not None:
+            return np.asarray(self.series_stiffness_n_per_m, float)
+        ks = base.struts.series_stiffness_n_per_m
+        return None if ks is None else np.broadcast_to(np.asarray(ks, float), (len(self), len(ks)))
+
     def design(self, base, i):
         """The i-th design as a :class:`~vipopt.design.Design`."""
         import dataclasses
 
-        d = base.with_struts(self.stiffness_n_per_m[i], self.damping_n_s_per_m[i])
+        d = base.with_struts(self.stiffness_n_per_m[i], self.damping_n_s_per_m[i],
+                             None if self.series_stiffness_n_per_m is None else self.series_stiffness_n_per_m[i])
         if base.arrays:
             d = d.with_arrays(fundamental_hz=float(self.array_fundamental_hz[i]),
                               damping_ratio=float(self.array_damping_ratio[i]))
@@ -126,7 +139,9 @@ def inputs_from_designs(base, designs):
     gains = [np.array([getattr(d.controller, name) for d in designs], float) for name in _GAIN_FIELDS]
     filt = np.array([math.inf if d.controller.derivative_filter_hz is None else d.controller.derivative_filter_hz
                      for d in designs], float)
-    return BatchInputs(k, c, f, z, inertia, *gains, filt)
+    ks = (np.array([d.struts.series_stiffness_n_per_m for d in designs], float)
+          if base.struts.model == "three_parameter" else None)
+    return BatchInputs(k, c, f, z, inertia, *gains, filt, ks)
 
 
 @dataclass
@@ -266,6 +281,9 @@ class _Modal:
                                                                      base.bus.mass_centre_offset_m)
         k = np.asarray(inputs.stiffness_n_per_m, float)
         c = np.asarray(inputs.damping_n_s_per_m, float)
+        relaxation = _relaxation(ps, c, inputs.series_stiffness(base))
+        if relaxation is not None:   # the relaxing dashpots are in the series branches, not in C
+            c = np.where(np.isfinite(inputs.series_stiffness(base)), 0.0, c)
         K = np.einsum("ni,ijk->njk", k, ps.K_unit)
         C = np.einsum("ni,ijk->njk", c, ps.K_unit)
         K_e = np.einsum("ni,ijk->njk", k, ps.E_unit)
@@ -283,9 +301,10 @@ class _Modal:
         Q = Qfull[:, :, 6:]
         Qt = np.swapaxes(Q, 1, 2)
         nf = n - 6
-        A, B = first_order(Qt @ M @ Q, Qt @ C @ Q, Qt @ K @ Q, Qt @ ps.U)
-        Cz = np.concatenate([K_e @ Q, C_e @ Q], axis=2)
-        C_theta = np.concatenate([Q[:, BUS_ROTATION, :], np.zeros((N, 3, nf))], axis=2)
+        rq = None if relaxation is None else relaxation.project(Q)
+        A, B = first_order(Qt @ M @ Q, Qt @ C @ Q, Qt @ K @ Q, Qt @ ps.U, rq)
+        Cz = wrench_output(K_e @ Q, C_e @ Q, rq)
+        C_theta = np.concatenate([Q[:, BUS_ROTATION, :], np.zeros((N, 3, nf + relaxation_count(relaxation)))], axis=2)
         lam, V = np.linalg.eig(A)
         W = np.linalg.solve(V, B.astype(complex))
         CV = Cz @ V
@@ -300,8 +319,23 @@ class _Modal:
             scale = mag.max(axis=2, keepdims=True)
             self.res_diag[undamped[:, None, :] & (mag <= 1e-9 * scale)] = 0.0
         self.M, self.K, self.C, self.U, self.Phi = M, K, C, ps.U, Phi
+        self.relaxation = relaxation
         self.loop_model = base.controller.loop_model
         self.law = inputs.law(base)
+
+
+def _relaxation(ps, damping_n_s_per_m, series_stiffness_n_per_m):
+    """Stacked :class:`~vipopt.structure.StrutRelaxation` of a chunk (its designs share which
+    struts relax, :func:`_chunks`), or None."""
+    if series_stiffness_n_per_m is None:
+        return None
+    idx = np.flatnonzero(np.isfinite(series_stiffness_n_per_m[0]))
+    if not len(idx):
+        return None
+    N = len(series_stiffness_n_per_m)
+    g = ps.elongation_rows[idx]
+    return StrutRelaxation(np.broadcast_to(g, (N,) + g.shape), np.broadcast_to(ps.wrench_directions[idx].T, (N, 6, len(idx))),
+                           series_stiffness_n_per_m[:, idx], damping_n_s_per_m[:, idx])
 
 
 def _modal_grid(lam, w, res, deriv=False, block=32):
@@ -629,7 +663,8 @@ def _torque(md, f_hi_hz):
 
 def _plant_realisation(md):
     """Stacked plant (A, B, C_theta, C_rate): :func:`vipopt.margins.plant_realisation`."""
-    return plant_realisation(md.loop_model, md.M, md.C, md.K, md.U, md.Phi, md.A, md.B, md.Cz)
+    return plant_realisation(md.loop_model, md.M, md.C, md.K, md.U, md.Phi, md.A, md.B, md.Cz,
+                             relaxation=md.relaxation)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -950,7 +985,8 @@ def _evaluate_chunk(base, inputs, rows):
     if jitter:
         # jitter always takes the physical (coupled) plant, with the six wrench inputs, and the
         # continuous law (a sampled one as its continuous counterpart: vipopt.jitter)
-        coupled = plant_realisation("coupled", md.M, md.C, md.K, md.U, md.Phi, md.A, md.B, md.Cz, wrench=True)
+        coupled = plant_realisation("coupled", md.M, md.C, md.K, md.U, md.Phi, md.A, md.B, md.Cz, wrench=True,
+                                    relaxation=md.relaxation)
         law_c = md.law.continuous()
         mu_c, rho_c, R = _closed_loop_modal(md, coupled, wrench=True, los=req.line_of_sight_sensitivity, law=law_c)
     if sampled:
@@ -975,12 +1011,16 @@ def _evaluate_chunk(base, inputs, rows):
 
 def _chunks(base, inputs, chunk):
     """Rows of each chunk: designs that share the controller's structure (which gains are zero,
-    whether the derivative is filtered) go together, sorted by array fundamental within."""
+    whether the derivative is filtered) and which struts relax go together, sorted by array
+    fundamental within."""
     law = inputs.law(base)
     N = len(inputs)
     tau = np.broadcast_to(np.asarray(law.filter_time_constant_s, float), (N,))
     key = ((np.asarray(law.ki) != 0) @ np.array([1, 2, 4]) + 8 * ((np.asarray(law.kd) != 0) @ np.array([1, 2, 4]))
            + 64 * (tau > 0))
+    ks = inputs.series_stiffness(base)
+    if ks is not None:
+        key = key + 128 * (np.isfinite(ks) @ (2 ** np.arange(ks.shape[1])))
     key = np.broadcast_to(key, (N,))
     order = np.lexsort((np.asarray(inputs.array_fundamental_hz, float), key))
     out = []

@@ -31,6 +31,7 @@ from .structure import check_mass_matrix, check_struts_constrain
 __all__ = [
     "Struts",
     "HEXAPOD_PARAMETERS",
+    "STRUT_MODELS",
     "Payload",
     "Bus",
     "SolarArray",
@@ -141,13 +142,22 @@ class _JointsFromParameters(np.ndarray):
 #: The hexapod parameters of :class:`Struts`, an alternative to explicit joint lists.
 HEXAPOD_PARAMETERS = ("upper_joint_radius_m", "lower_joint_radius_m", "upper_joint_half_spacing_deg",
                       "lower_joint_half_spacing_deg")
+#: Strut models: a spring beside a dashpot, or the three-parameter (Zener, relaxation) strut.
+STRUT_MODELS = ("two_parameter", "three_parameter")
 #: Largest half spacing of a joint pair (deg): at 60 deg a pair's joints meet the neighbouring pairs'.
 MAX_HALF_SPACING_DEG = 60.0
 
 
 @dataclass(frozen=True)
 class Struts:
-    """Six two-parameter struts and the joint geometry (Eqs. 9-10).
+    """Six struts and the joint geometry (Eqs. 9-10).
+
+    A ``"two_parameter"`` strut (the paper's, the default) is a spring k_i beside a dashpot c_i.
+    A ``"three_parameter"`` strut (the relaxation isolator of the D-strut class) is a spring
+    k_i in parallel with a series pair: a spring k_s,i in series with the dashpot c_i. Its
+    massless internal node is a first-order state; the strut force is k e + p with
+    p' = k_s (e' - p / c), so its axial stiffness is k + k_s c s / (k_s + c s). An infinite
+    k_s,i makes strut i a two-parameter strut exactly (docs/model.md, "Three-parameter struts").
 
     The joints are given either as explicit lists (``upper_joints_m``, ``lower_joints_m``; the
     paper's cubic hexapod when neither these nor the hexapod parameters are given) or by the
@@ -161,6 +171,11 @@ class Struts:
         Axial stiffness k_i of each strut (N/m).
     damping_n_s_per_m : ndarray, shape (N,)
         Axial viscous damping c_i of each strut (N s/m).
+    model : {"two_parameter", "three_parameter"}
+        The strut model.
+    series_stiffness_n_per_m : ndarray, shape (N,), or None
+        k_s,i, the spring in series with the dashpot (N/m, positive, ``inf`` allowed) of a
+        three-parameter strut; None for two-parameter struts.
     upper_joints_m : ndarray, shape (N, 3)
         p_i, upper joints from the upper joint-plane centre o_u (m).
     lower_joints_m : ndarray, shape (N, 3)
@@ -183,6 +198,8 @@ class Struts:
     lower_joint_radius_m: float | None = None
     upper_joint_half_spacing_deg: float | None = None
     lower_joint_half_spacing_deg: float | None = None
+    model: str = "two_parameter"
+    series_stiffness_n_per_m: np.ndarray | None = None
 
     def __post_init__(self):
         given = [name for name in HEXAPOD_PARAMETERS if getattr(self, name) is not None]
@@ -203,6 +220,47 @@ class Struts:
         _values(self, "struts", "stiffness_n_per_m", n, "strut", "positive")
         _values(self, "struts", "damping_n_s_per_m", n, "strut", "nonnegative")
         _number(self, "struts", "joint_plane_separation_m", "positive")
+        self._check_model(n)
+
+    def _check_model(self, n):
+        """The strut model and, for three-parameter struts, the series stiffness."""
+        schema.string(self.model, "[struts] model", STRUT_MODELS)
+        key = "[struts] series_stiffness_n_per_m"
+        if self.model == "two_parameter":
+            if self.series_stiffness_n_per_m is not None:
+                schema.fail(key, "no series stiffness with model = \"two_parameter\" (set model = "
+                            "\"three_parameter\" for struts with a spring in series with the damper)",
+                            self.series_stiffness_n_per_m)
+            return
+        value = self.series_stiffness_n_per_m
+        if value is None:
+            schema.fail(key, "the series stiffness of each strut (N/m) with model = \"three_parameter\"", "none",
+                        described=True)
+        if isinstance(value, (int, float, np.number)) and not isinstance(value, bool):
+            value = [value] * n
+        try:
+            raw = np.asarray(value, float)
+        except (TypeError, ValueError):
+            raw = None
+        if raw is not None and raw.shape == (n,) and (raw == np.inf).any():
+            # inf: a rigid series spring (strut i is a two-parameter strut); the rest finite and checked
+            finite = schema.values(np.where(raw == np.inf, 1.0, raw), key, n, "strut", "positive")
+            ks = np.where(raw == np.inf, np.inf, finite)
+        else:
+            ks = schema.values(value, key, n, "strut", "positive")
+        _set(self, "series_stiffness_n_per_m", ks)
+        relaxing = np.isfinite(ks)
+        if (self.damping_n_s_per_m[relaxing] <= 0).any():
+            schema.fail("[struts] damping_n_s_per_m", "positive damping on every three-parameter strut with a "
+                        "finite series stiffness (the damper sets its relaxation rate k_s / c)",
+                        self.damping_n_s_per_m)
+
+    @property
+    def relaxing(self):
+        """Indices of the struts with an internal relaxation state (finite series stiffness)."""
+        if self.series_stiffness_n_per_m is None:
+            return np.zeros(0, int)
+        return np.flatnonzero(np.isfinite(self.series_stiffness_n_per_m))
 
     def _joints_from_parameters(self, first):
         """Check the hexapod parameters and compute the joints from them."""
@@ -724,7 +782,8 @@ class CmgCluster:
 # frequencies and damping ratios, controller, requirements or CMGs, so with_struts and with_arrays
 # (called for every point of a sweep) do not repeat them.
 _CROSS_CHECKED = set()
-_NOT_CROSS_CHECKED = {"stiffness_n_per_m", "damping_n_s_per_m", "frequencies_hz", "damping_ratio"}
+_NOT_CROSS_CHECKED = {"stiffness_n_per_m", "damping_n_s_per_m", "series_stiffness_n_per_m", "frequencies_hz",
+                      "damping_ratio"}
 
 
 def _cross_check_key(design):
@@ -797,15 +856,19 @@ class Design:
         """Return a copy with whole sections replaced."""
         return dataclasses.replace(self, **changes)
 
-    def with_struts(self, stiffness_n_per_m=None, damping_n_s_per_m=None):
-        """Return a copy with new strut stiffness and/or damping (scalar or per strut)."""
+    def with_struts(self, stiffness_n_per_m=None, damping_n_s_per_m=None, series_stiffness_n_per_m=None):
+        """Return a copy with new strut stiffness, damping and/or series stiffness (scalar or
+        per strut); a series stiffness needs three-parameter struts."""
         s = self.struts
         n = s.count
-        k = s.stiffness_n_per_m if stiffness_n_per_m is None else np.broadcast_to(
-            np.asarray(stiffness_n_per_m, float), (n,)).copy()
-        c = s.damping_n_s_per_m if damping_n_s_per_m is None else np.broadcast_to(
-            np.asarray(damping_n_s_per_m, float), (n,)).copy()
-        return dataclasses.replace(self, struts=dataclasses.replace(s, stiffness_n_per_m=k, damping_n_s_per_m=c))
+
+        def per_strut(value, old):
+            return old if value is None else np.broadcast_to(np.asarray(value, float), (n,)).copy()
+
+        return dataclasses.replace(self, struts=dataclasses.replace(
+            s, stiffness_n_per_m=per_strut(stiffness_n_per_m, s.stiffness_n_per_m),
+            damping_n_s_per_m=per_strut(damping_n_s_per_m, s.damping_n_s_per_m),
+            series_stiffness_n_per_m=per_strut(series_stiffness_n_per_m, s.series_stiffness_n_per_m)))
 
     def with_arrays(self, fundamental_hz=None, damping_ratio=None):
         """Return a copy with every array's modes scaled to a new fundamental and/or new damping.

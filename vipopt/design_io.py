@@ -55,6 +55,8 @@ SCHEMA = {
         Field("lower_joint_radius_m", "number"),
         Field("upper_joint_half_spacing_deg", "number"),
         Field("lower_joint_half_spacing_deg", "number"),
+        Field("model", "string"),
+        Field("series_stiffness_n_per_m", "any"),   # per strut, positive, inf allowed: checked by Struts
     ),
     "payload": (
         Field("mass_kg", "number"),
@@ -379,6 +381,8 @@ def design_to_toml(design, header=""):
             # struts: the joint lists or the hexapod parameters, whichever the design was given
             if value is None or (section == "struts" and obj.parametric and f.name in _JOINT_LISTS):
                 continue
+            if section == "struts" and f.name == "model" and value == "two_parameter":
+                continue  # the default, left out so that two-parameter design files read as before
             out.append(f"{f.name} = {_toml_value(value)}")
         out.append("")
     if not design.arrays:

@@ -47,7 +47,7 @@ from .layout import BUS_ROTATION, RIGID_TRANSLATION, TORQUE
 from .statespace import FlexibleSystem
 from .control_law import (bilinear_realisation, continuous_closed_loop, control_law, omega_from_nu,
                           sampled_closed_loop, zoh)
-from .structure import build_model, first_order, rigid_rotation_gain
+from .structure import build_model, first_order, relaxation_count, rigid_rotation_gain
 
 __all__ = ["AttitudeLoop", "AxisMargins", "loop_margins", "stability_margins", "pid_gains", "plant_realisation",
            "closed_loop_matrix", "continuous_abscissa", "sampled_abscissa"]
@@ -376,7 +376,7 @@ def stability_margins(sys, omega_min_rad_s=1e-5, omega_max_rad_s=None, points=20
 # The attitude loop of a design
 # ----------------------------------------------------------------------------------------------
 
-def plant_realisation(loop_model, M, C, K, U, rigid_modes, A_f, B_f, C_f, wrench=False):
+def plant_realisation(loop_model, M, C, K, U, rigid_modes, A_f, B_f, C_f, wrench=False, relaxation=None):
     """Stacked plant realisations from commanded torque to bus attitude and rate.
 
     Parameters
@@ -388,6 +388,9 @@ def plant_realisation(loop_model, M, C, K, U, rigid_modes, A_f, B_f, C_f, wrench
     A_f, B_f, C_f : ndarray, stacked flexible realisations (structure.flexible_state_space)
     wrench : bool
         B with all six payload-wrench columns (force, then torque) instead of the torque ones.
+    relaxation : StrutRelaxation, optional
+        Three-parameter struts' series branches in the full coordinates (their states follow
+        the velocities, as in :func:`vipopt.structure.first_order`); A_f, B_f and C_f hold them.
 
     Returns
     -------
@@ -405,10 +408,12 @@ def plant_realisation(loop_model, M, C, K, U, rigid_modes, A_f, B_f, C_f, wrench
         Qfull, _ = np.linalg.qr(M @ rigid_modes[:, RIGID_TRANSLATION], mode="complete")
         W = Qfull[:, :, 3:]
         Wt = np.swapaxes(W, 1, 2)
-        A, B = first_order(Wt @ M @ W, Wt @ C @ W, Wt @ K @ W, Wt @ (U if wrench else U[:, TORQUE]))
+        rw = None if relaxation is None else relaxation.project(W)
+        A, B = first_order(Wt @ M @ W, Wt @ C @ W, Wt @ K @ W, Wt @ (U if wrench else U[:, TORQUE]), rw)
         nw = W.shape[2]
-        C_theta = np.concatenate([W[:, BUS_ROTATION, :], np.zeros((N, 3, nw))], axis=2)
-        C_rate = np.concatenate([np.zeros((N, 3, nw)), W[:, BUS_ROTATION, :]], axis=2)
+        r = relaxation_count(relaxation)
+        C_theta = np.concatenate([W[:, BUS_ROTATION, :], np.zeros((N, 3, nw + r))], axis=2)
+        C_rate = np.concatenate([np.zeros((N, 3, nw)), W[:, BUS_ROTATION, :], np.zeros((N, 3, r))], axis=2)
         return A, B, C_theta, C_rate
     nf2 = A_f.shape[1]
     Ib_inv = np.linalg.inv(M[:, BUS_ROTATION, BUS_ROTATION])
@@ -471,7 +476,8 @@ class AttitudeLoop:
         m = self.model
         A_f, B_f, C_f, _ = m.flexible_state_space()
         A, B, C_theta, C_rate = plant_realisation(self.loop_model, m.M[None], m.C[None], m.K[None], m.U,
-                                                  m.rigid_modes, A_f[None], B_f[None], C_f[None])
+                                                  m.rigid_modes, A_f[None], B_f[None], C_f[None],
+                                                  relaxation=m.relaxation)
         if self.loop_model == "coupled":
             # exact frequency response: rigid rotation analytically plus the flexible subspace
             self._rigid_gain = rigid_rotation_gain(m)
@@ -487,8 +493,8 @@ class AttitudeLoop:
                 # the frequency response: the rigid rotation's ZOH in closed form plus the flexible
                 # subspace's (exact near z = 1, where (zI - Phi)^-1 of the mixed basis loses digits)
                 Phi_f, Gam_f = zoh(A_f[None], B_f[None][:, :, TORQUE], T)
-                nf = m.flexible_basis.shape[1]
-                self._sampled_flexible = (Phi_f[0], Gam_f[0], np.hstack([self._flex_out, np.zeros((3, nf))]))
+                rest = A_f.shape[0] - m.flexible_basis.shape[1]      # velocities and relaxation states
+                self._sampled_flexible = (Phi_f[0], Gam_f[0], np.hstack([self._flex_out, np.zeros((3, rest))]))
 
     def plant_response(self, omega_rad_s):
         """P(jw) from commanded torque to bus attitude, shape (len(w), 3, 3) (rad/(N m)); for a

@@ -35,6 +35,7 @@ class FlexibleSystem:
         self.Uf = Q.T @ model.U
         self.Kef = model.K_e @ Q
         self.Cef = model.C_e @ Q
+        self.relaxation = model.flexible_relaxation  # three-parameter struts' series branches
 
     def response(self, omega_rad_s, inputs=slice(None), outputs=slice(None)):
         """G(jw) for the given angular frequencies (rad/s), shape (len(w), n_out, n_in)."""
@@ -56,11 +57,15 @@ class FlexibleSystem:
         jw = 1j * w[:, None, None]
         eta = self._modal(w, inputs)
         out = self.Kef[outputs] + jw * self.Cef[outputs]
+        if self.relaxation is not None:
+            out = out + self.relaxation.dynamic_output(w)[:, outputs]
         return out @ eta
 
     def _modal(self, w, inputs):
         jw = 1j * w[:, None, None]
         Z = -(w[:, None, None] ** 2) * self.Mf + jw * self.Cf + self.Kf
+        if self.relaxation is not None:
+            Z = Z + self.relaxation.dynamic_stiffness(w)
         rhs = np.broadcast_to(self.Uf[:, inputs], (len(w),) + self.Uf[:, inputs].shape)
         return np.linalg.solve(Z, rhs)
 
@@ -101,8 +106,12 @@ def frequency_response(model, freq_hz, method="flexible"):
     if method == "direct":
         jw = 1j * w[:, None, None]
         Z = -(w[:, None, None] ** 2) * model.M + jw * model.C + model.K
+        out = model.K_e + jw * model.C_e
+        if model.relaxation is not None:
+            Z = Z + model.relaxation.dynamic_stiffness(w)
+            out = out + model.relaxation.dynamic_output(w)
         x = np.linalg.solve(Z, np.broadcast_to(model.U, (len(w),) + model.U.shape))
-        return (model.K_e + jw * model.C_e) @ x
+        return out @ x
     if method == "statespace":
         A, B, Cz, D = model.state_space()
         n = A.shape[0]

@@ -15,10 +15,17 @@ G_i = [E_3, -p_i^x, -E_3, (q_i + r_db)^x, 0]; J_i = s_i s_i^T G_i (Eq. 10), so
 
 which is Eq. 11's block rows [J_i; p_i^x J_i; -J_i; -(q_i + r_db)^x J_i]. The wrench reaching the
 bus about o_b (Eq. 12) is F_e = K_e x + C_e x', with rows [J_i; (q_i + r_db)^x J_i].
+
+Three-parameter struts (the relaxation isolator: k_i beside a spring k_s,i in series with the
+dashpot c_i) keep k_i in K and K_e and leave c_i out of C and C_e; the force p_i of the series
+branch is a state, p_i' = k_s,i (g_i^T x' - p_i / c_i) with g_i = G_i^T s_i, and enters the
+equations as -g_i p_i and the bus wrench as w_i p_i, w_i = [s_i; (q_i + r_db) x s_i]
+(:class:`StrutRelaxation`; docs/model.md, "Three-parameter struts").
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,7 +37,8 @@ from .geometry import skew, strut_directions
 from .layout import (BUS_ROTATION, BUS_TRANSLATION, FORCE, MODES, PAYLOAD_ROTATION, PAYLOAD_TRANSLATION, RIGID_DOFS,
                      RIGID_ROTATION, RIGID_TRANSLATION, TORQUE, WRENCH_NAMES, array_modes, dof_count)
 
-__all__ = ["StructuralModel", "build_model", "check_mass_matrix", "mass_matrix", "strut_basis",
+__all__ = ["StructuralModel", "StrutRelaxation", "strut_relaxation", "strut_rows", "parallel_damping",
+           "wrench_output", "relaxation_count", "build_model", "check_mass_matrix", "mass_matrix", "strut_basis",
            "ParametricStructure", "parametric_structure", "assemble", "first_order", "parallel_axis_inertia",
            "rigid_rotation_gain"]
 
@@ -124,6 +132,21 @@ def check_struts_constrain(design, source=None):
             source, "[struts]")
 
 
+def _strut_jacobians(design):
+    """Each strut's unit direction s_i, G_i (3 x n) and bus-side lever q_i + r_db (Eq. 10)."""
+    n = dof_count(_mode_counts(design))
+    s = strut_directions(design.struts)
+    r_db = np.asarray(design.bus.base_platform_offset_m, float)
+    for i in range(design.struts.count):
+        G = np.zeros((3, n))
+        G[:, PAYLOAD_TRANSLATION] = np.eye(3)
+        G[:, PAYLOAD_ROTATION] = -skew(design.struts.upper_joints_m[i])
+        G[:, BUS_TRANSLATION] = -np.eye(3)
+        lever = design.struts.lower_joints_m[i] + r_db
+        G[:, BUS_ROTATION] = skew(lever)
+        yield s[i], G, lever
+
+
 def strut_basis(design):
     """Per-strut unit stiffness matrices G_i^T s_i s_i^T G_i and output rows.
 
@@ -134,25 +157,31 @@ def strut_basis(design):
     E_unit : ndarray, shape (N, 6, n)
         K_e = sum_i k_i E_unit[i] (Eq. 12).
     """
-    counts = _mode_counts(design)
-    n = dof_count(counts)
-    s = strut_directions(design.struts)
-    r_db = np.asarray(design.bus.base_platform_offset_m, float)
+    n = dof_count(_mode_counts(design))
     N = design.struts.count
     K_unit = np.zeros((N, n, n))
     E_unit = np.zeros((N, 6, n))
-    for i in range(N):
-        G = np.zeros((3, n))
-        G[:, PAYLOAD_TRANSLATION] = np.eye(3)
-        G[:, PAYLOAD_ROTATION] = -skew(design.struts.upper_joints_m[i])
-        G[:, BUS_TRANSLATION] = -np.eye(3)
-        lever = design.struts.lower_joints_m[i] + r_db
-        G[:, BUS_ROTATION] = skew(lever)
-        J = np.outer(s[i], s[i]) @ G  # J_i of Eq. 10
-        K_unit[i] = G.T @ np.outer(s[i], s[i]) @ G
+    for i, (s, G, lever) in enumerate(_strut_jacobians(design)):
+        J = np.outer(s, s) @ G  # J_i of Eq. 10
+        K_unit[i] = G.T @ np.outer(s, s) @ G
         E_unit[i, FORCE] = J
         E_unit[i, TORQUE] = skew(lever) @ J
     return K_unit, E_unit
+
+
+def strut_rows(design):
+    """Each strut's elongation row and the wrench its unit tension puts on the bus.
+
+    Returns
+    -------
+    elongation : ndarray, shape (N, n)
+        g_i^T = s_i^T G_i: strut i's elongation is g_i^T x (Eq. 10).
+    wrench : ndarray, shape (N, 6)
+        w_i = [s_i; (q_i + r_db) x s_i] (Eq. 12), so K_unit[i] = g_i g_i^T and
+        E_unit[i] = w_i g_i^T.
+    """
+    rows = [(s @ G, np.concatenate([s, skew(lever) @ s])) for s, G, lever in _strut_jacobians(design)]
+    return np.array([g for g, _ in rows]), np.array([w for _, w in rows])
 
 
 def rigid_body_modes(design):
@@ -202,21 +231,124 @@ def rigid_rotation_gain(model, inputs=TORQUE):
     return Phi[BUS_ROTATION] @ np.linalg.solve(Phi.T @ model.M @ Phi, Phi.T @ model.U[:, inputs])
 
 
-def first_order(M, C, K, U):
+def first_order(M, C, K, U, relaxation=None):
     """A and B of x'' = M^-1 (U u - C x' - K x) in first-order form, state [x; x'].
+
+    With three-parameter struts (``relaxation``, in the same coordinates as M) the state is
+    [x; x'; p]: x'' gains -M^-1 g_i p_i, and p_i' = k_s,i (g_i^T x' - p_i / c_i).
 
     Works on single matrices and on stacks (leading dimensions broadcast).
     """
     n = M.shape[-1]
     lead = M.shape[:-2]
+    r = relaxation_count(relaxation)
     Minv = np.linalg.inv(M)
-    A = np.zeros(lead + (2 * n, 2 * n))
-    A[..., :n, n:] = np.eye(n)
-    A[..., n:, :n] = -Minv @ K
-    A[..., n:, n:] = -Minv @ C
-    B = np.zeros(lead + (2 * n, U.shape[-1]))
-    B[..., n:, :] = Minv @ U
+    A = np.zeros(lead + (2 * n + r, 2 * n + r))
+    A[..., :n, n:2 * n] = np.eye(n)
+    A[..., n:2 * n, :n] = -Minv @ K
+    A[..., n:2 * n, n:2 * n] = -Minv @ C
+    if r:
+        g = relaxation.elongation
+        ks = relaxation.series_stiffness_n_per_m
+        A[..., n:2 * n, 2 * n:] = -Minv @ np.swapaxes(g, -1, -2)
+        A[..., 2 * n:, n:2 * n] = ks[..., :, None] * g
+        idx = 2 * n + np.arange(r)
+        A[..., idx, idx] = -relaxation.rate_1_s
+    B = np.zeros(lead + (2 * n + r, U.shape[-1]))
+    B[..., n:2 * n, :] = Minv @ U
     return A, B
+
+
+def wrench_output(K_e, C_e, relaxation=None):
+    """The output rows of the bus wrench for the state of :func:`first_order`: [K_e, C_e, w_i]."""
+    blocks = [K_e, C_e] + ([relaxation.wrench] if relaxation_count(relaxation) else [])
+    return np.concatenate(blocks, axis=-1)
+
+
+def relaxation_count(relaxation):
+    """Number of relaxation states (0 without three-parameter struts)."""
+    return 0 if relaxation is None else relaxation.count
+
+
+@dataclass(frozen=True)
+class StrutRelaxation:
+    """The series branches of three-parameter struts, one first-order state each.
+
+    The state is the branch force p_i (N), the force in the series spring k_s,i and the
+    dashpot c_i: p_i' = k_s,i (e_i' - p_i / c_i), with e_i = g_i^T x the strut's elongation. The
+    branch pulls -g_i p_i on the coordinates and puts w_i p_i on the bus. In the frequency
+    domain it is a strut stiffness y_i(s) = k_s,i c_i s / (k_s,i + c_i s) beside k_i, which
+    tends to c_i s as k_s,i grows (the two-parameter dashpot).
+
+    Attributes
+    ----------
+    elongation : ndarray, shape (..., r, n)
+        Rows g_i^T in the model's coordinates (after a projection W, g_i^T W).
+    wrench : ndarray, shape (..., 6, r)
+        Columns w_i (force, then torque about o_b).
+    series_stiffness_n_per_m, damping_n_s_per_m : ndarray, shape (..., r)
+        k_s,i and c_i (c_i > 0).
+
+    References
+    ----------
+    The three-parameter (Zener) isolator; docs/model.md, "Three-parameter struts".
+    """
+
+    elongation: np.ndarray
+    wrench: np.ndarray
+    series_stiffness_n_per_m: np.ndarray
+    damping_n_s_per_m: np.ndarray
+
+    @property
+    def count(self):
+        """Number of relaxing struts r."""
+        return self.series_stiffness_n_per_m.shape[-1]
+
+    @property
+    def rate_1_s(self):
+        """k_s,i / c_i, each branch's relaxation rate (1/s)."""
+        return self.series_stiffness_n_per_m / self.damping_n_s_per_m
+
+    def project(self, W):
+        """The same branches in coordinates x = W y (elongation rows g_i^T W)."""
+        return dataclasses.replace(self, elongation=self.elongation @ W)
+
+    def admittance(self, omega_rad_s):
+        """y_i(jw) = k_s c jw / (k_s + c jw) (N/m), shape (len(w), ..., r), written without the
+        cancellation of k_s - k_s^2 / (k_s + c jw) at large k_s."""
+        w = np.asarray(omega_rad_s, float).reshape((-1,) + (1,) * self.series_stiffness_n_per_m.ndim)
+        ks, c = self.series_stiffness_n_per_m, self.damping_n_s_per_m
+        cw = c * w
+        den = ks * ks + cw * cw
+        return (ks * cw * cw + 1j * ks * ks * cw) / den
+
+    def dynamic_stiffness(self, omega_rad_s):
+        """sum_i y_i(jw) g_i g_i^T, shape (len(w), ..., n, n)."""
+        y = self.admittance(omega_rad_s)
+        g = self.elongation
+        return np.swapaxes(g, -1, -2) @ (y[..., :, None] * g)
+
+    def dynamic_output(self, omega_rad_s):
+        """sum_i y_i(jw) w_i g_i^T, shape (len(w), ..., 6, n)."""
+        y = self.admittance(omega_rad_s)
+        return self.wrench @ (y[..., :, None] * self.elongation)
+
+
+def strut_relaxation(elongation, wrench, design_struts):
+    """The :class:`StrutRelaxation` of a design's relaxing struts, or None.
+
+    Parameters
+    ----------
+    elongation : ndarray, shape (N, n)
+    wrench : ndarray, shape (N, 6)
+        :func:`strut_rows`.
+    design_struts : Struts
+    """
+    idx = design_struts.relaxing
+    if not len(idx):
+        return None
+    return StrutRelaxation(elongation[idx], wrench[idx].T, np.asarray(design_struts.series_stiffness_n_per_m)[idx],
+                           np.asarray(design_struts.damping_n_s_per_m, float)[idx])
 
 
 @dataclass(frozen=True)
@@ -234,6 +366,9 @@ class StructuralModel:
         Null space of K and C.
     flexible_basis : ndarray, shape (n, n - 6)
         Orthonormal basis Q of the M-orthogonal complement of the rigid modes.
+    relaxation : StrutRelaxation or None
+        The series branches of three-parameter struts (their dashpots are not in C and C_e);
+        None with two-parameter struts.
     """
 
     design: object
@@ -245,6 +380,7 @@ class StructuralModel:
     U: np.ndarray
     rigid_modes: np.ndarray
     flexible_basis: np.ndarray
+    relaxation: StrutRelaxation | None = None
 
     @property
     def dof(self):
@@ -252,10 +388,21 @@ class StructuralModel:
         return self.M.shape[0]
 
     def state_space(self):
-        """A, B, C_z, D of Eq. 13 for the full (defective) state X = [x; x']."""
-        A, B = first_order(self.M, self.C, self.K, self.U)
-        Cz = np.hstack([self.K_e, self.C_e])
+        """A, B, C_z, D of Eq. 13 for the full (defective) state X = [x; x'] (and the
+        three-parameter struts' branch forces p, :func:`first_order`)."""
+        A, B = first_order(self.M, self.C, self.K, self.U, self.relaxation)
+        Cz = wrench_output(self.K_e, self.C_e, self.relaxation)
         return A, B, Cz, np.zeros((6, 6))
+
+    @property
+    def flexible_relaxation(self):
+        """:attr:`relaxation` in the flexible coordinates (None without three-parameter struts)."""
+        return None if self.relaxation is None else self.relaxation.project(self.flexible_basis)
+
+    @property
+    def relaxation_count(self):
+        """Number of relaxation states r (0 with two-parameter struts)."""
+        return relaxation_count(self.relaxation)
 
     def flexible_state_space(self):
         """Minimal realisation without the rigid-body modes, which do not reach F_e.
@@ -263,11 +410,13 @@ class StructuralModel:
         Returns
         -------
         A, B, C, D : ndarray
-            2(n-6) states; G(s) = C (sI - A)^-1 B equals Eq. 14 exactly.
+            2(n-6) states (and r branch forces of three-parameter struts, last);
+            G(s) = C (sI - A)^-1 B equals Eq. 14 exactly.
         """
         Q = self.flexible_basis
-        A, B = first_order(Q.T @ self.M @ Q, Q.T @ self.C @ Q, Q.T @ self.K @ Q, Q.T @ self.U)
-        C = np.hstack([self.K_e @ Q, self.C_e @ Q])
+        rf = self.flexible_relaxation
+        A, B = first_order(Q.T @ self.M @ Q, Q.T @ self.C @ Q, Q.T @ self.K @ Q, Q.T @ self.U, rf)
+        C = wrench_output(self.K_e @ Q, self.C_e @ Q, rf)
         return A, B, C, np.zeros((6, 6))
 
     def to_control(self, name="transmissibility"):
@@ -334,6 +483,9 @@ class ParametricStructure:
         Each array mode's frequency over the lowest array frequency of the design.
     U : ndarray, shape (n, 6)
     rigid_modes, flexible_basis : ndarray
+    elongation_rows : ndarray, shape (N, n)
+    wrench_directions : ndarray, shape (N, 6)
+        :func:`strut_rows`, for three-parameter struts.
     """
 
     M: np.ndarray
@@ -344,6 +496,8 @@ class ParametricStructure:
     U: np.ndarray
     rigid_modes: np.ndarray
     flexible_basis: np.ndarray
+    elongation_rows: np.ndarray | None = None
+    wrench_directions: np.ndarray | None = None
 
 
 def parametric_structure(design):
@@ -361,7 +515,16 @@ def parametric_structure(design):
     U[PAYLOAD_ROTATION, TORQUE] = np.eye(3)
     Phi = rigid_body_modes(design)
     Q = scipy.linalg.null_space((M @ Phi).T)
-    return ParametricStructure(M, K_unit, E_unit, S, ratio, U, Phi, Q)
+    g, w = strut_rows(design)
+    return ParametricStructure(M, K_unit, E_unit, S, ratio, U, Phi, Q, g, w)
+
+
+def parallel_damping(struts):
+    """The dashpots that act beside the springs, c_i, with the three-parameter struts' relaxing
+    dashpots (in their series branches) set to 0."""
+    c = np.array(struts.damping_n_s_per_m, float)
+    c[struts.relaxing] = 0.0
+    return c
 
 
 def assemble(ps, stiffness_n_per_m, damping_n_s_per_m, mode_omega_rad_s, mode_damping_ratio, ops=NUMPY_OPS):
@@ -418,6 +581,7 @@ def build_model(design):
     ps = parametric_structure(design)
     omega = np.concatenate([2 * np.pi * np.asarray(a.frequencies_hz, float) for a in design.arrays] or [np.zeros(0)])
     zeta = np.concatenate([np.asarray(a.damping_ratio, float) for a in design.arrays] or [np.zeros(0)])
-    K, C, K_e, C_e = assemble(ps, np.asarray(design.struts.stiffness_n_per_m, float),
-                              np.asarray(design.struts.damping_n_s_per_m, float), omega, zeta)
-    return StructuralModel(design, ps.M, C, K, K_e, C_e, ps.U, ps.rigid_modes, ps.flexible_basis)
+    K, C, K_e, C_e = assemble(ps, np.asarray(design.struts.stiffness_n_per_m, float), parallel_damping(design.struts),
+                              omega, zeta)
+    return StructuralModel(design, ps.M, C, K, K_e, C_e, ps.U, ps.rigid_modes, ps.flexible_basis,
+                           strut_relaxation(ps.elongation_rows, ps.wrench_directions, design.struts))
