@@ -68,7 +68,8 @@ def mode_labels(model):
 
     A mode is ``"array"`` when the arrays' modal coordinates hold more than half of its kinetic
     energy x^H M x (their own block of M), else ``"platform"`` (the payload on the struts against
-    the bus). The six rigid-body modes are not among them.
+    the bus). With three-parameter struts a real eigenvalue is ``"relaxation"``: a strut's
+    series branch relaxing through its dashpot. The six rigid-body modes are not among them.
 
     Returns
     -------
@@ -89,7 +90,8 @@ def mode_labels(model):
     xa = x[MODES]
     arrays = np.einsum("im,ij,jm->m", xa.conj(), model.M[MODES, MODES], xa).real
     share = np.clip(np.divide(arrays, total, out=np.zeros_like(total), where=total > 0), 0.0, 1.0)
-    return ["array" if s > 0.5 else "platform" for s in share], share
+    real = (lam.imag == 0) if model.relaxation_count else np.zeros(len(lam), bool)
+    return ["relaxation" if r else "array" if s > 0.5 else "platform" for s, r in zip(share, real[order])], share
 
 
 def undamped_modes(model):

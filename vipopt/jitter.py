@@ -68,7 +68,7 @@ TWO_PI = 2.0 * math.pi
 JITTER_RTOL = 1e-6
 
 
-def closed_loop_wrench_realisation(M, C, K, U, translations, bus_rotation, law):
+def closed_loop_wrench_realisation(M, C, K, U, translations, bus_rotation, law, relaxation=None):
     """Closed-loop state space from the payload wrench to the bus rate, all PID axes closed.
 
     Parameters
@@ -83,6 +83,8 @@ def closed_loop_wrench_realisation(M, C, K, U, translations, bus_rotation, law):
         Indices of theta_b.
     law : ControlLaw
         Continuous (:meth:`vipopt.control_law.ControlLaw.continuous`).
+    relaxation : StrutRelaxation, optional
+        Three-parameter struts' series branches (:func:`vipopt.structure.first_order`).
 
     Returns
     -------
@@ -95,11 +97,13 @@ def closed_loop_wrench_realisation(M, C, K, U, translations, bus_rotation, law):
     """
     Qfull, _ = np.linalg.qr(M @ translations, mode="complete")
     W = Qfull[:, 3:]
-    A, B = first_order(W.T @ M @ W, W.T @ C @ W, W.T @ K @ W, W.T @ U)
+    A, B = first_order(W.T @ M @ W, W.T @ C @ W, W.T @ K @ W, W.T @ U,
+                       None if relaxation is None else relaxation.project(W))
     nw = W.shape[1]
+    r = A.shape[0] - 2 * nw
     Wb = W[np.asarray(bus_rotation)]
-    C_theta = np.hstack([Wb, np.zeros((3, nw))])
-    C_rate = np.hstack([np.zeros((3, nw)), Wb])
+    C_theta = np.hstack([Wb, np.zeros((3, nw + r))])
+    C_rate = np.hstack([np.zeros((3, nw)), Wb, np.zeros((3, r))])
     Acl = closed_loop_matrix(A[None], B[None][:, :, TORQUE], C_theta[None], C_rate[None], law)[0]
     extra = Acl.shape[0] - A.shape[0]
     Bcl = np.vstack([B, np.zeros((extra, 6))])
@@ -227,7 +231,7 @@ def jitter_transfer(design, mounting="vip", model=None):
     # a sampled law enters as its continuous counterpart (see the module docstring)
     law = control_law(design.controller).continuous()
     A, B, C, Cth = closed_loop_wrench_realisation(plant.M, plant.C, plant.K, plant.U, plant.translations,
-                                                  plant.bus_rotation, law)
+                                                  plant.bus_rotation, law, plant.relaxation)
     S = los_sensitivity(design.requirements)
     outputs = AXES if S is None else AXES + tuple(f"los_{i + 1}" for i in range(len(S)))
     C_out = C if S is None else np.vstack([C, S @ Cth])

@@ -5,6 +5,9 @@ directly (:data:`BATCH_PARAMETERS`),
 
 ``strut_stiffness_n_per_m``, ``strut_damping_n_s_per_m``
     every strut's stiffness (N/m) or damping (N s/m);
+``strut_series_stiffness_n_per_m``
+    every three-parameter strut's series stiffness (N/m; the design's struts must have
+    ``model = "three_parameter"``);
 ``array_fundamental_hz``
     every array's lowest mode; the higher modes keep their ratios to it;
 ``array_damping_ratio``
@@ -60,8 +63,8 @@ __all__ = ["BATCH_PARAMETERS", "BATCH_KEYS", "SCALE_PARAMETERS", "ALIASES", "par
 BATCH_KEYS = tuple(CONTROLLER_KEYS)
 
 #: Parameters that the batched evaluator varies directly.
-BATCH_PARAMETERS = ("strut_stiffness_n_per_m", "strut_damping_n_s_per_m", "array_fundamental_hz",
-                    "array_damping_ratio", "bus_inertia_scale") + BATCH_KEYS
+BATCH_PARAMETERS = ("strut_stiffness_n_per_m", "strut_damping_n_s_per_m", "strut_series_stiffness_n_per_m",
+                    "array_fundamental_hz", "array_damping_ratio", "bus_inertia_scale") + BATCH_KEYS
 
 #: Dimensionless factors on a whole matrix of the design: name to (section, key).
 SCALE_PARAMETERS = {"bus_inertia_scale": ("bus", "inertia_kg_m2"),
@@ -80,7 +83,7 @@ def _parameter_names():
     names = list(BATCH_PARAMETERS) + [n for n in SCALE_PARAMETERS if n not in BATCH_PARAMETERS]
     for section, fields in SCHEMA.items():
         for f in fields:
-            if f.kind in _SCALAR_KINDS and f"{section}.{f.name}" not in names:
+            if (f.kind in _SCALAR_KINDS or f"{section}.{f.name}" in ALIASES) and f"{section}.{f.name}" not in names:
                 names.append(f"{section}.{f.name}")
     return tuple(names)
 
@@ -88,6 +91,7 @@ def _parameter_names():
 #: Design-file keys that are the same quantity as a batch parameter.
 ALIASES = {"struts.stiffness_n_per_m": "strut_stiffness_n_per_m",
            "struts.damping_n_s_per_m": "strut_damping_n_s_per_m",
+           "struts.series_stiffness_n_per_m": "strut_series_stiffness_n_per_m",
            "arrays.damping_ratio": "array_damping_ratio"}
 
 
@@ -185,8 +189,9 @@ def apply_parameters(design, values, source="<parameters>"):
                 sections[section] = changed(sections.get(section, getattr(design, section)), keys)
         if sections:
             design = design.replace(**sections)
-        if "strut_stiffness_n_per_m" in values or "strut_damping_n_s_per_m" in values:
-            design = design.with_struts(values.get("strut_stiffness_n_per_m"), values.get("strut_damping_n_s_per_m"))
+        strut_keys = ("strut_stiffness_n_per_m", "strut_damping_n_s_per_m", "strut_series_stiffness_n_per_m")
+        if any(k in values for k in strut_keys):
+            design = design.with_struts(*(values.get(k) for k in strut_keys))
         if "array_fundamental_hz" in values or "array_damping_ratio" in values:
             design = design.with_arrays(values.get("array_fundamental_hz"), values.get("array_damping_ratio"))
     except DesignError as exc:

@@ -138,6 +138,9 @@ class LinearPlant:
         Indices of theta_b in x.
     translations : ndarray, shape (n, 3)
         Rigid translation modes (no stiffness, unreachable by a torque).
+    relaxation : StrutRelaxation or None
+        Three-parameter struts' series branches (:func:`vipopt.structure.first_order`); None
+        for two-parameter struts and for the rigid mounting.
     """
 
     mounting: str
@@ -147,6 +150,17 @@ class LinearPlant:
     U: np.ndarray
     bus_rotation: np.ndarray
     translations: np.ndarray
+    relaxation: object = None
+
+    def dynamic_stiffness(self, omega_rad_s):
+        """-w^2 M + jw C + K, with the relaxing struts' y(jw) g g^T, shape (len(w), n, n)."""
+        w = np.asarray(omega_rad_s, float)
+        Z = -(w[:, None, None] ** 2) * self.M + 1j * w[:, None, None] * self.C + self.K
+        return Z if self.relaxation is None else Z + self.relaxation.dynamic_stiffness(w)
+
+    def projected_relaxation(self, W):
+        """:attr:`relaxation` in coordinates x = W y (None without it)."""
+        return None if self.relaxation is None else self.relaxation.project(W)
 
 
 def rigid_mount_reduction(design):
@@ -175,7 +189,7 @@ def linear_plant(design, mounting="vip", model=None):
     model = build_model(design) if model is None else model
     if mounting == "vip":
         return LinearPlant("vip", model.M, model.C, model.K, model.U, np.arange(RIGID_DOFS)[BUS_ROTATION],
-                           model.rigid_modes[:, RIGID_TRANSLATION])
+                           model.rigid_modes[:, RIGID_TRANSLATION], model.relaxation)
     T = rigid_mount_reduction(design)
     n_r = T.shape[1]
     # reduced coordinates [b, theta_b, q_f]: b and theta_b in the rigid-mode column order
@@ -210,7 +224,7 @@ def bus_rate_response(plant, controller, omega_rad_s, closed=True):
     Sb = np.zeros((3, n))
     Sb[np.arange(3), plant.bus_rotation] = 1.0
     jw = 1j * w[:, None, None]
-    Z = -(w[:, None, None] ** 2) * plant.M + jw * plant.C + plant.K
+    Z = plant.dynamic_stiffness(w)
     if closed:
         with np.errstate(divide="ignore", invalid="ignore"):
             k = control_law(controller).continuous().response(w)                          # (nw, 3)
@@ -436,9 +450,9 @@ def _sampled_loop_radius(plant, law):
     """
     Q, _ = np.linalg.qr(plant.M @ plant.translations, mode="complete")
     W = Q[:, 3:]
-    A, B = first_order(W.T @ plant.M @ W, W.T @ plant.C @ W, W.T @ plant.K @ W, W.T @ plant.U[:, TORQUE])
-    nw = W.shape[1]
-    Ct = np.hstack([W[plant.bus_rotation], np.zeros((3, nw))])
+    A, B = first_order(W.T @ plant.M @ W, W.T @ plant.C @ W, W.T @ plant.K @ W, W.T @ plant.U[:, TORQUE],
+                       plant.projected_relaxation(W))
+    Ct = np.hstack([W[plant.bus_rotation], np.zeros((3, A.shape[0] - W.shape[1]))])
     Phi, Gam = zoh(A[None], B[None], law.period_s)
     F, _, _ = sampled_closed_loop(Phi, Gam, Ct[None], law)
     return float(np.abs(np.linalg.eigvals(F[0])).max())
@@ -576,8 +590,8 @@ def simulate(design, duration_s=100.0, step_s=5e-4, control_step_s=None, mountin
                           f"[{section}] control_step_s" if section else None)
 
     n = plant.M.shape[0]
-    A, B = first_order(plant.M, plant.C, plant.K, plant.U)
-    ns = 2 * n
+    A, B = first_order(plant.M, plant.C, plant.K, plant.U, plant.relaxation)
+    ns = A.shape[0]           # [x; x'] and the relaxing struts' branch forces
     w_h = cl.rotor_speed_rad_s * np.asarray(cl.harmonic_numbers, float)
     H = len(w_h)
     Phi_h, Gam_h = _zoh(A, B, h)

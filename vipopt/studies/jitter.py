@@ -134,7 +134,8 @@ def structural_modes(plant, rtol=1e-9):
     w2, V = scipy.linalg.eigh(plant.K, plant.M)
     flexible = w2 > rtol * max(float(np.abs(w2).max()), 1e-300)
     W = V[:, flexible]
-    A, _ = first_order(W.T @ plant.M @ W, W.T @ plant.C @ W, W.T @ plant.K @ W, np.zeros((W.shape[1], 1)))
+    A, _ = first_order(W.T @ plant.M @ W, W.T @ plant.C @ W, W.T @ plant.K @ W, np.zeros((W.shape[1], 1)),
+                       plant.projected_relaxation(W))
     return modes_of(A)
 
 
