@@ -396,7 +396,7 @@ def test_zero_frequency_is_the_rigid_body_share():
     too."""
     design = asymmetric_design()
     two = design.replace(struts=dataclasses.replace(
-        design.struts, model="two_parameter", series_stiffness_n_per_m=np.full(6, np.inf)))
+        design.struts, model="two_parameter", series_stiffness_n_per_m=None))
     G0 = frequency_response(build_model(design), [0.0])[0]
     G0_two = frequency_response(build_model(two), [0.0])[0]
     assert_allclose(G0, G0_two, rtol=0, atol=1e-10 * np.abs(G0_two).max())
