@@ -452,6 +452,37 @@ def test_time_domain_jitter_of_a_three_parameter_design_matches_oracle():
     assert_allclose(lib, ref, rtol=1e-7)
 
 
+def test_symbolic_co_design_model_is_three_parameter():
+    """The co-design's CasADi model (optimize.SymbolicModel, what IPOPT optimises) of a
+    three-parameter design gives the numeric G(j w) to 1e-10 (as tests/test_optimize.py asks of
+    two-parameter designs), not the two-parameter one (66 % away at 100 Hz for N = 4)."""
+    ca = pytest.importorskip("casadi")
+    from vipopt.optimize import SymbolicModel
+
+    design = zener(paper_design(), 4 * K_STRUT)
+    k, c = ca.MX.sym("k", 6), ca.MX.sym("c", 6)
+    f0, zeta = ca.MX.sym("f0"), ca.MX.sym("zeta")
+    sym = SymbolicModel(design, k, c, f0, zeta)
+    args = [design.struts.stiffness_n_per_m, design.struts.damping_n_s_per_m,
+            float(design.arrays[0].frequencies_hz[0]), float(design.arrays[0].damping_ratio[0])]
+    f = np.array([1.0, 10.0, 100.0])
+    G_num = frequency_response(build_model(design), f)
+    for fi, Gn in zip(f, G_num):
+        Gr, Gi = ca.Function("G", [k, c, f0, zeta], list(sym.transmissibility(TWO_PI * fi)))(*args)
+        G = np.array(Gr) + 1j * np.array(Gi)
+        assert_allclose(G, Gn, rtol=1e-10, atol=1e-10 * np.abs(Gn).max(), err_msg=f"{fi} Hz")
+
+
+def test_series_stiffness_is_a_co_design_variable():
+    """``strut_series_stiffness_n_per_m`` is accepted as a co-design variable (the spec's
+    parameter/sweep/co-design key)."""
+    pytest.importorskip("casadi")
+    from vipopt.optimize import CoDesignProblem, DesignVariable
+
+    CoDesignProblem(zener(paper_design(), 4 * K_STRUT),
+                    [DesignVariable("strut_series_stiffness_n_per_m", 1e5, 1e7)], objective="min_isolation_peak")
+
+
 # ----------------------------------------------------------------------------------------------
 # Design files, the CLI and parameters
 # ----------------------------------------------------------------------------------------------
