@@ -416,6 +416,20 @@ def test_isolation_requirement_of_a_three_parameter_design_matches_oracle():
         assert_allclose(values[f"isolation_{direction}"], ref, rtol=1e-7, err_msg=direction)
 
 
+@pytest.mark.slow
+def test_kyp_certificate_of_a_three_parameter_design():
+    """The KYP certificate (``vipopt certify``, on the flexible realisation with the dampers'
+    nodes) of the theta_z isolation bound is tight on the oracle's band peak: measured 0.052387
+    against 0.0523870 (about 10 s, hence slow)."""
+    from vipopt.certify import certify_design
+
+    design = zener(paper_design(), 4 * K_STRUT)
+    ref, _ = peak(lambda f: transmissibility(oracle_model(design), f)[:, 5, 5], 100.0, 2e4, points=200)
+    (cert,) = certify_design(design, ["rz"])
+    assert_allclose(cert.exact_peak, ref, rtol=1e-7)
+    assert ref * (1 - 1e-9) <= cert.certified_bound <= ref * (1 + 1e-4), cert
+
+
 def _oracle_bus_rate_phasors(oracle, cmg, gimbal_angles_rad):
     """Open-loop bus-rate phasors j w theta_b at each rotor harmonic from the oracle's direct
     solve with z_i(j w); the imbalance wrench on the payload about o_u (Eqs. 5-6)."""
