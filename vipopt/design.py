@@ -155,8 +155,9 @@ class Struts:
     A ``"two_parameter"`` strut (the paper's, the default) is a spring k_i beside a dashpot c_i.
     A ``"three_parameter"`` strut (the relaxation isolator of the D-strut class) is a spring
     k_i in parallel with a series pair: a spring k_s,i in series with the dashpot c_i. Its
-    massless internal node is a first-order state; the strut force is k e + p with
-    p' = k_s (e' - p / c), so its axial stiffness is k + k_s c s / (k_s + c s). An infinite
+    massless internal node is a first-order state (the series spring's extension u); the strut
+    force is k e + k_s u with c (e' - u') = k_s u, so its axial stiffness is
+    k + k_s c s / (k_s + c s). An infinite
     k_s,i makes strut i a two-parameter strut exactly (docs/model.md, "Three-parameter struts").
 
     The joints are given either as explicit lists (``upper_joints_m``, ``lower_joints_m``; the

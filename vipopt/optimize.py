@@ -67,8 +67,8 @@ def ipopt_hessian_options(hessian):
 CONTROLLER_VARIABLES = tuple(CONTROLLER_KEYS)
 
 #: Design variables and the design quantity each sets.
-VARIABLES = ("strut_stiffness_n_per_m", "strut_damping_n_s_per_m", "array_fundamental_hz",
-             "array_damping_ratio") + CONTROLLER_VARIABLES
+VARIABLES = ("strut_stiffness_n_per_m", "strut_damping_n_s_per_m", "strut_series_stiffness_n_per_m",
+             "array_fundamental_hz", "array_damping_ratio") + CONTROLLER_VARIABLES
 
 @dataclass(frozen=True)
 class Objective:
@@ -224,15 +224,17 @@ class SymbolicModel:
     """
 
     def __init__(self, design, k, c, f_fund, zeta, bus_inertia_delta=None, gains=None, derivative_filter_hz=None,
-                 plant_norm_growth=1.0):
+                 plant_norm_growth=1.0, series_stiffness=None):
         self.design = design
         ps = parametric_structure(design)
         self.ps = ps
         m_total = len(ps.mode_ratio)
         omega = TWO_PI * f_fund * ca.DM(ps.mode_ratio) if m_total else ca.DM.zeros(0, 1)
         z = zeta * ca.DM.ones(m_total, 1) if m_total else ca.DM.zeros(0, 1)
+        relaxing = [int(i) for i in design.struts.relaxing]
         kk = [k[i] for i in range(design.struts.count)]
-        cc = [c[i] for i in range(design.struts.count)]
+        # a relaxing strut's dashpot is in its series branch (structure.StrutRelaxation), not in C
+        cc = [0 if i in relaxing else c[i] for i in range(design.struts.count)]
         K, C, K_e, C_e = assemble(ps, kk, cc, omega, z, CASADI_OPS)
         U = ca.DM(ps.U)
         if bus_inertia_delta is None:
@@ -260,6 +262,12 @@ class SymbolicModel:
         self.Kef = K_e @ Q
         self.Cef = C_e @ Q
         self.K, self.C, self.K_e, self.C_e = K, C, K_e, C_e
+        self.relaxation = None
+        if relaxing:
+            ks = (ca.DM(design.struts.series_stiffness_n_per_m) if series_stiffness is None else series_stiffness)
+            # (k_s, c, G_f = g^T Q (r x (n-6)), W (6 x r)) of the relaxing struts
+            self.relaxation = (ca.vertcat(*[ks[i] for i in relaxing]), ca.vertcat(*[c[i] for i in relaxing]),
+                               ca.DM(ps.elongation_rows[relaxing]) @ Q, ca.DM(ps.wrench_directions[relaxing].T))
         self.flex_theta = Q[_BUS_ROWS, :]
         self.Ib_inv = ca.inv(M[_BUS_ROWS, _BUS_ROWS]) if bus_inertia_delta is not None else ca.DM(
             np.linalg.inv(ps.M[BUS_ROTATION, BUS_ROTATION]))
@@ -276,16 +284,35 @@ class SymbolicModel:
         self._plant_norm_growth = float(plant_norm_growth)
         self._sampled_plant = None
 
+    def _admittance(self, w):
+        """(Re, Im) of the relaxing struts' y_i(jw) = k_s c jw / (k_s + c jw) (r-vectors), as
+        :meth:`vipopt.structure.StrutRelaxation.admittance`."""
+        ks, c, _, _ = self.relaxation
+        cw = c * w
+        den = ks * ks + cw * cw
+        return ks * cw * cw / den, ks * ks * cw / den
+
     def flexible_solution(self, w):
         """(Re, Im) of the modal response eta = Z(jw)^-1 U_f, shape (n - 6, 6)."""
         Zr = self.Kf - w * w * self.Mf
         Zi = w * self.Cf
+        if self.relaxation is not None:     # + sum_i y_i(jw) g_i g_i^T in the flexible coordinates
+            yr, yi = self._admittance(w)
+            G = self.relaxation[2]
+            Zr = Zr + G.T @ (ca.diag(yr) @ G)
+            Zi = Zi + G.T @ (ca.diag(yi) @ G)
         return _csolve((Zr, Zi), (self.Uf, ca.DM.zeros(self.Uf.shape)))
 
     def transmissibility(self, w, eta=None):
         """(Re, Im) of G(jw) (Eq. 14), 6 x 6."""
         er, ei = self.flexible_solution(w) if eta is None else eta
-        return (self.Kef @ er - w * (self.Cef @ ei), self.Kef @ ei + w * (self.Cef @ er))
+        if self.relaxation is None:
+            return (self.Kef @ er - w * (self.Cef @ ei), self.Kef @ ei + w * (self.Cef @ er))
+        yr, yi = self._admittance(w)
+        _, _, G, W = self.relaxation
+        out_r = self.Kef + W @ (ca.diag(yr) @ G)           # + sum_i y_i(jw) w_i g_i^T
+        out_i = w * self.Cef + W @ (ca.diag(yi) @ G)
+        return (out_r @ er - out_i @ ei, out_r @ ei + out_i @ er)
 
     def plant(self, w, eta=None):
         """(Re, Im) of P(jw), commanded torque to bus attitude, 3 x 3."""
@@ -349,18 +376,25 @@ class SymbolicModel:
         Minv_C = ca.solve(self.Mf, self.Cf)
         Minv_U = ca.solve(self.Mf, self.Uf[:, TORQUE])
         A_f = ca.vertcat(ca.horzcat(ca.DM.zeros(nf, nf), ca.DM.eye(nf)), ca.horzcat(-Minv_K, -Minv_C))
-        B_f = ca.vertcat(ca.DM.zeros(nf, 3), Minv_U)
+        C_tau = ca.horzcat(self.Kef[3:6, :], self.Cef[3:6, :])
+        if self.relaxation is not None:     # the series springs' extensions u: structure.first_order
+            ks, c, G, W = self.relaxation
+            r = G.shape[0]
+            A_f = ca.vertcat(ca.horzcat(A_f, ca.vertcat(ca.DM.zeros(nf, r), -ca.solve(self.Mf, G.T) @ ca.diag(ks))),
+                             ca.horzcat(ca.DM.zeros(r, nf), G, -ca.diag(ks / c)))
+            C_tau = ca.horzcat(C_tau, W[3:6, :] @ ca.diag(ks))
+        na = A_f.shape[0]
+        B_f = ca.vertcat(ca.DM.zeros(nf, 3), Minv_U, ca.DM.zeros(na - 2 * nf, 3))
         if self.loop_model == "coupled":
             A, B = A_f, B_f
-            C = ca.horzcat(self.flex_theta, ca.DM.zeros(3, nf))
+            C = ca.horzcat(self.flex_theta, ca.DM.zeros(3, na - nf))
             rigid = self.rigid_gain
         else:
-            C_tau = ca.horzcat(self.Kef[3:6, :], self.Cef[3:6, :])
-            A = ca.vertcat(ca.horzcat(A_f, ca.DM.zeros(2 * nf, 6)),
-                           ca.horzcat(ca.DM.zeros(3, 2 * nf + 3), ca.DM.eye(3)),
+            A = ca.vertcat(ca.horzcat(A_f, ca.DM.zeros(na, 6)),
+                           ca.horzcat(ca.DM.zeros(3, na + 3), ca.DM.eye(3)),
                            ca.horzcat(self.Ib_inv @ C_tau, ca.DM.zeros(3, 6)))
             B = ca.vertcat(B_f, ca.DM.zeros(6, 3))
-            C = ca.horzcat(ca.DM.zeros(3, 2 * nf), ca.DM.eye(3), ca.DM.zeros(3, 3))
+            C = ca.horzcat(ca.DM.zeros(3, na), ca.DM.eye(3), ca.DM.zeros(3, 3))
             rigid = None
         n = A.shape[0]
         T = self.law.period_s
@@ -648,6 +682,11 @@ class CoDesignProblem:
                 raise ValueError(f"variable: expected one of {', '.join(VARIABLES)}, found {n!r}")
         if len(set(names)) != len(names):
             raise ValueError("variables: each may appear once")
+        if "strut_series_stiffness_n_per_m" in names and len(design.struts.relaxing) != design.struts.count:
+            raise ValueError("strut_series_stiffness_n_per_m: expected three-parameter struts with a finite series "
+                             "stiffness on every strut in the base design, found "
+                             f"model = {design.struts.model!r}, series stiffness "
+                             f"{design.struts.series_stiffness_n_per_m}")
         zetas = np.concatenate([np.asarray(a.damping_ratio, float) for a in design.arrays]) if design.arrays else []
         if len(zetas) and not np.all(zetas == zetas[0]):
             raise ValueError("design: the symbolic model gives every array mode one damping ratio; found "
@@ -709,6 +748,19 @@ class CoDesignProblem:
         zeta = get("array_damping_ratio", zeta0)
         return k, c, f, zeta
 
+    def series_stiffness_values(self, z, lib=np):
+        """The three-parameter struts' series stiffness (N,) for a scaled vector, or None when it
+        is not a variable."""
+        layout, _ = self.variable_layout()
+        if "strut_series_stiffness_n_per_m" not in layout:
+            return None
+        v, sl = layout["strut_series_stiffness_n_per_m"]
+        val = v.from_scaled(z[sl])
+        N = self.design.struts.count
+        if lib is np:
+            return np.broadcast_to(np.asarray(val, float), (N,)).copy()
+        return val if val.shape[0] == N else ca.repmat(val, N, 1)
+
     def controller_values(self, z, lib=np):
         """The controller variables' physical values for a scaled vector: ``"kp"``, ``"ki"``,
         ``"kd"`` (3 values each, a shared variable repeated) and ``"filter_hz"``; only those
@@ -733,7 +785,7 @@ class CoDesignProblem:
         import dataclasses
 
         k, c, f, zeta = self.physical(np.asarray(z, float))
-        d = self.design.with_struts(k, c)
+        d = self.design.with_struts(k, c, self.series_stiffness_values(np.asarray(z, float)))
         names = [v.name for v in self.variables]
         if "array_fundamental_hz" in names or "array_damping_ratio" in names:
             d = d.with_arrays(fundamental_hz=float(np.asarray(f).ravel()[0]) if "array_fundamental_hz" in names else None,
@@ -750,6 +802,9 @@ class CoDesignProblem:
         c = design.controller
         return {"strut_stiffness_n_per_m": np.asarray(design.struts.stiffness_n_per_m, float),
                 "strut_damping_n_s_per_m": np.asarray(design.struts.damping_n_s_per_m, float),
+                "strut_series_stiffness_n_per_m": (np.full(design.struts.count, math.inf)
+                                                   if design.struts.series_stiffness_n_per_m is None
+                                                   else np.asarray(design.struts.series_stiffness_n_per_m, float)),
                 "array_fundamental_hz": (min(float(np.min(a.frequencies_hz)) for a in design.arrays)
                                          if design.arrays else 1.0),
                 "array_damping_ratio": float(design.arrays[0].damping_ratio[0]) if design.arrays else 0.0,
@@ -825,6 +880,16 @@ class CoDesignProblem:
                 growth = max(growth, v.upper / max(float(np.min(d.struts.damping_n_s_per_m)), 1e-300))
             elif v.name == "array_fundamental_hz":
                 growth = max(growth, (v.upper / self._base_fundamental()) ** 2)
+        relaxing = d.struts.relaxing
+        if len(relaxing):   # the relaxation rates k_s / c over the bounds
+            ks = np.asarray(d.struts.series_stiffness_n_per_m, float)[relaxing]
+            c = np.asarray(d.struts.damping_n_s_per_m, float)[relaxing]
+            rate = float(np.max(ks / c))
+            ks_hi = max((v.upper for v in self.variables if v.name == "strut_series_stiffness_n_per_m"),
+                        default=float(np.max(ks)))
+            c_lo = min((v.lower for v in self.variables if v.name == "strut_damping_n_s_per_m"),
+                       default=float(np.min(c)))
+            growth = max(growth, max(ks_hi, float(np.max(ks))) / max(c_lo, 1e-300) / rate)
         return growth
 
     def _build(self, ipopt_options):
@@ -852,7 +917,8 @@ class CoDesignProblem:
         has_arrays = bool(len(parametric_structure(d).mode_ratio))
         ctrl = self.controller_values(z, lib=ca)
         ctrl_args = {"gains": {key: ctrl[key] for key in ("kp", "ki", "kd") if key in ctrl},
-                     "derivative_filter_hz": ctrl.get("filter_hz"), "plant_norm_growth": self._plant_norm_growth()}
+                     "derivative_filter_hz": ctrl.get("filter_hz"), "plant_norm_growth": self._plant_norm_growth(),
+                     "series_stiffness": self.series_stiffness_values(z, lib=ca)}
         self._ctrl_args = ctrl_args
         sym = SymbolicModel(d, k, c, f0 if has_arrays else 1.0, zeta if has_arrays else 0.0, **ctrl_args)
         self.symbolic = sym
@@ -959,7 +1025,8 @@ class CoDesignProblem:
                                   bus_inertia_delta=delta,
                                   gains={key: ctrl_s[key] for key in ("kp", "ki", "kd") if key in ctrl_s},
                                   derivative_filter_hz=ctrl_s.get("filter_hz"),
-                                  plant_norm_growth=ctrl_args["plant_norm_growth"])
+                                  plant_norm_growth=ctrl_args["plant_norm_growth"],
+                                  series_stiffness=ctrl_args["series_stiffness"])
             blocks += requirement_blocks(sym_s, f_s, ca.sum1(k_s) / d.struts.count, False,
                                          self._scenario_start + j * self._scenario_dim)
 

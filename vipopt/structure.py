@@ -17,10 +17,11 @@ which is Eq. 11's block rows [J_i; p_i^x J_i; -J_i; -(q_i + r_db)^x J_i]. The wr
 bus about o_b (Eq. 12) is F_e = K_e x + C_e x', with rows [J_i; (q_i + r_db)^x J_i].
 
 Three-parameter struts (the relaxation isolator: k_i beside a spring k_s,i in series with the
-dashpot c_i) keep k_i in K and K_e and leave c_i out of C and C_e; the force p_i of the series
-branch is a state, p_i' = k_s,i (g_i^T x' - p_i / c_i) with g_i = G_i^T s_i, and enters the
-equations as -g_i p_i and the bus wrench as w_i p_i, w_i = [s_i; (q_i + r_db) x s_i]
-(:class:`StrutRelaxation`; docs/model.md, "Three-parameter struts").
+dashpot c_i) keep k_i in K and K_e and leave c_i out of C and C_e; the extension u_i of the
+series spring is a state, u_i' = g_i^T x' - k_s,i u_i / c_i with g_i = G_i^T s_i, and its force
+k_s,i u_i enters the equations as -g_i k_s,i u_i and the bus wrench as w_i k_s,i u_i,
+w_i = [s_i; (q_i + r_db) x s_i] (:class:`StrutRelaxation`; docs/model.md, "Three-parameter
+struts").
 """
 
 from __future__ import annotations
@@ -235,7 +236,9 @@ def first_order(M, C, K, U, relaxation=None):
     """A and B of x'' = M^-1 (U u - C x' - K x) in first-order form, state [x; x'].
 
     With three-parameter struts (``relaxation``, in the same coordinates as M) the state is
-    [x; x'; p]: x'' gains -M^-1 g_i p_i, and p_i' = k_s,i (g_i^T x' - p_i / c_i).
+    [x; x'; u]: u_i is the extension of strut i's series spring (m), u_i' = g_i^T x' - k_s,i
+    u_i / c_i, and x'' gains -M^-1 g_i k_s,i u_i. (The extension, not the branch force
+    k_s,i u_i, keeps the state as well scaled as x: a force state makes A far from normal.)
 
     Works on single matrices and on stacks (leading dimensions broadcast).
     """
@@ -250,8 +253,8 @@ def first_order(M, C, K, U, relaxation=None):
     if r:
         g = relaxation.elongation
         ks = relaxation.series_stiffness_n_per_m
-        A[..., n:2 * n, 2 * n:] = -Minv @ np.swapaxes(g, -1, -2)
-        A[..., 2 * n:, n:2 * n] = ks[..., :, None] * g
+        A[..., n:2 * n, 2 * n:] = -Minv @ (np.swapaxes(g, -1, -2) * ks[..., None, :])
+        A[..., 2 * n:, n:2 * n] = g
         idx = 2 * n + np.arange(r)
         A[..., idx, idx] = -relaxation.rate_1_s
     B = np.zeros(lead + (2 * n + r, U.shape[-1]))
@@ -260,8 +263,9 @@ def first_order(M, C, K, U, relaxation=None):
 
 
 def wrench_output(K_e, C_e, relaxation=None):
-    """The output rows of the bus wrench for the state of :func:`first_order`: [K_e, C_e, w_i]."""
-    blocks = [K_e, C_e] + ([relaxation.wrench] if relaxation_count(relaxation) else [])
+    """The output rows of the bus wrench for the state of :func:`first_order`: [K_e, C_e, w_i k_s,i]."""
+    blocks = [K_e, C_e] + ([relaxation.wrench * relaxation.series_stiffness_n_per_m[..., None, :]]
+                           if relaxation_count(relaxation) else [])
     return np.concatenate(blocks, axis=-1)
 
 
@@ -274,9 +278,10 @@ def relaxation_count(relaxation):
 class StrutRelaxation:
     """The series branches of three-parameter struts, one first-order state each.
 
-    The state is the branch force p_i (N), the force in the series spring k_s,i and the
-    dashpot c_i: p_i' = k_s,i (e_i' - p_i / c_i), with e_i = g_i^T x the strut's elongation. The
-    branch pulls -g_i p_i on the coordinates and puts w_i p_i on the bus. In the frequency
+    The state is the series spring's extension u_i (m); the branch force, in the spring k_s,i
+    and the dashpot c_i alike, is p_i = k_s,i u_i, and c_i (e_i' - u_i') = k_s,i u_i with
+    e_i = g_i^T x the strut's elongation. The branch pulls -g_i p_i on the coordinates and puts
+    w_i p_i on the bus. In the frequency
     domain it is a strut stiffness y_i(s) = k_s,i c_i s / (k_s,i + c_i s) beside k_i, which
     tends to c_i s as k_s,i grows (the two-parameter dashpot).
 

@@ -84,6 +84,10 @@ def check_codesign_design(design, variables, source, section):
     elif any(v.name.startswith("array_") for v in variables):
         raise DesignError("the design has no arrays to vary", source, f"[{section}.variables]")
     for v in variables:
+        if v.name == "strut_series_stiffness_n_per_m" and len(design.struts.relaxing) != design.struts.count:
+            raise DesignError("expected a design with three-parameter struts ([struts] model = \"three_parameter\", "
+                              "a finite series_stiffness_n_per_m on every strut) for this variable, found model = "
+                              f"{design.struts.model!r}", source, f"[{section}.variables.{v.name}]")
         for bound in ("lower", "upper"):
             validate_value(design, v.name, getattr(v, bound), source, f"[{section}.variables.{v.name}] {bound}")
 
