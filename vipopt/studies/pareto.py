@@ -16,6 +16,7 @@ optional NSGA-II comparison. The methods are in :mod:`vipopt.pareto`.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 import warnings
@@ -70,9 +71,17 @@ OPTIONS = (
     Field("compare_fixed_variables", "strings", [],
           doc='Also draw the front with these variables held at the base design\'s values (for example the '
               'controller gains: what co-designing them buys).'),
+    Field("compare_two_parameter_struts", "bool", False,
+          doc='Also draw the front of the same design with two-parameter struts (the base design\'s '
+              'three-parameter struts without their series spring, strut_series_stiffness_n_per_m dropped '
+              'from the variables): what the third parameter buys.'),
     Field("variables", "table", None,
           doc='Design variables, [pareto.variables.<name>] with lower, upper, scale (required).'),
 )
+
+#: The comparison front's CSV, by option.
+_COMPARISON_FILES = {"compare_fixed_variables": "pareto_fixed_variables.csv",
+                     "compare_two_parameter_struts": "pareto_two_parameter_struts.csv"}
 
 
 def _sense(o):
@@ -110,6 +119,17 @@ def parse(o, design, source, section):
     if fixed and (eps in fixed or len(set(fixed)) == len(names)):
         raise DesignError("expected to fix some variables but neither all of them nor the epsilon one, found "
                           f"{fixed!r}", source, f"[{section}] compare_fixed_variables")
+    if o["compare_two_parameter_struts"]:
+        if fixed:
+            raise DesignError("expected one comparison front, found both compare_fixed_variables and "
+                              "compare_two_parameter_struts", source, f"[{section}] compare_two_parameter_struts")
+        if len(design.struts.relaxing) != design.struts.count:
+            raise DesignError("expected a design with three-parameter struts (model = \"three_parameter\", a finite "
+                              "series stiffness on every strut) to compare with two-parameter ones, found model = "
+                              f"{design.struts.model!r}", source, f"[{section}] compare_two_parameter_struts")
+        if names == ["strut_series_stiffness_n_per_m"]:
+            raise DesignError("expected variables besides strut_series_stiffness_n_per_m for the two-parameter "
+                              "front, found none", source, f"[{section}] compare_two_parameter_struts")
     vals = o["epsilon_values"]
     if vals is None:
         raise DesignError("expected a list of epsilon levels, found none", source, f"[{section}] epsilon_values")
@@ -169,7 +189,8 @@ def plot_pareto(front, meta, out, nsga=None, fixed=None):
         nd_f = fixed["nondominated"].to_numpy(bool)
         order = np.argsort(fixed[eps][nd_f].to_numpy(float))
         ax.plot(fixed[eps][nd_f].to_numpy(float)[order], fixed[obj][nd_f].to_numpy(float)[order], "^-", color="C2",
-                label=f"{', '.join(meta.get('fixed_variables', []))} fixed at the base design")
+                label=meta.get("comparison_label")
+                or f"{', '.join(meta.get('fixed_variables', []))} fixed at the base design")
         for x in fixed[f"epsilon_{meta['epsilon']}"][~fixed["feasible"].to_numpy(bool)]:
             ax.axvline(float(x), color="C2", ls=":", lw=0.8)
     feas = front["feasible"].to_numpy(bool)
@@ -190,7 +211,8 @@ def plot_pareto(front, meta, out, nsga=None, fixed=None):
     if (~feas).any():
         ax.plot(front[f"epsilon_{meta['epsilon']}"][~feas], front[obj][~feas], "rx", label="level infeasible")
     if fixed is not None and (~fixed["feasible"].to_numpy(bool)).any():
-        ax.plot([], [], ":", color="C2", lw=0.8, label="level infeasible with those fixed")
+        ax.plot([], [], ":", color="C2", lw=0.8, label="level infeasible " + ("with two-parameter struts" if meta.get(
+            "comparison_label") else "with those fixed"))
     ax.set_xlabel(axis_label(eps) + f" ({'maximised' if meta['epsilon_sense'] == 'max' else 'minimised'})")
     ax.set_ylabel(axis_label(obj) + f" ({'maximised' if meta['objective_sense'] == 'max' else 'minimised'})")
     ax.grid(True, alpha=0.3)
@@ -287,6 +309,16 @@ def run(study, out, quiet):
         info["fixed_variables"] = list(o["compare_fixed_variables"])
         info["fixed_variables_front"] = {"wall_time_s": time.perf_counter() - t1,
                                          "levels_feasible": int(fixed_table["feasible"].sum())}
+    elif o["compare_two_parameter_struts"]:
+        kept = [v for v in variables if v.name != "strut_series_stiffness_n_per_m"]
+        two = design.replace(struts=dataclasses.replace(design.struts, model="two_parameter",
+                                                        series_stiffness_n_per_m=None))
+        t1 = time.perf_counter()
+        fixed_table = _epsilon_front(two, kept, o, sense, quiet)[2]
+        write_csv(fixed_table, out / "pareto_two_parameter_struts.csv")
+        meta["comparison_label"] = info["comparison_label"] = "two-parameter struts (series spring removed)"
+        info["two_parameter_front"] = {"wall_time_s": time.perf_counter() - t1,
+                                       "levels_feasible": int(fixed_table["feasible"].sum())}
     plot_pareto(table, meta, out, nsga, fixed_table)
     (out / "summary.md").write_text(_summary(study, table, meta, comparison, problem, eps_wall, fixed_table))
     n_ok = sum(bool(b.feasible) for _, b, _ in front)
@@ -294,7 +326,8 @@ def run(study, out, quiet):
     fixed_text = ""
     if fixed_table is not None:
         fixed_text = (f" ({int(fixed_table['feasible'].sum())} of {len(fixed_table)} with "
-                      f"{', '.join(o['compare_fixed_variables'])} fixed)")
+                      + ("two-parameter struts)" if o["compare_two_parameter_struts"] else
+                         f"{', '.join(o['compare_fixed_variables'])} fixed)"))
     info["verdict"] = verdict(f"{n_ok} of {len(front)} levels feasible{fixed_text}" + (f"; no feasible design at "
                               f"{o['epsilon']} = {', '.join(missing)}" if missing else ""), not missing)
     return info
@@ -334,7 +367,19 @@ def _summary(study, table, meta, comparison, problem, wall, fixed=None):
                   f"linearly between levels, by a median of {100 * g.median_relative_gap_to_epsilon_front:.2f} % "
                   f"(smallest {100 * g.min_relative_gap_to_epsilon_front:.2f} %; negative where the interpolation "
                   "between two levels is worse than the true front)."]
-    if fixed is not None:
+    if fixed is not None and meta.get("comparison_label"):
+        lines += ["", "## Against two-parameter struts", "",
+                  f"The same levels on `{study.design_path.name}` with two-parameter struts (each strut's series "
+                  "spring removed, so its dashpot acts beside its spring; `strut_series_stiffness_n_per_m` is no "
+                  "longer a variable), in `pareto_two_parameter_struts.csv`. The ratio is what the third "
+                  "parameter buys at each level.", "",
+                  f"| level | {obj}, three-parameter | {obj}, two-parameter | ratio (three / two) |",
+                  "|---|---|---|---|"]
+        for (_, r), (_, q) in zip(table.iterrows(), fixed.iterrows()):
+            ratio = f"{r[obj] / q[obj]:.3f}" if r.feasible and q.feasible and q[obj] else "-"
+            lines.append(f"| {r[level_column]:.5g} | {r[obj]:.5g}{'' if r.feasible else ' (infeasible)'} | "
+                         f"{f'{q[obj]:.5g}' if q.feasible else 'none feasible'} | {ratio} |")
+    elif fixed is not None:
         names = ", ".join(f"`{n}`" for n in meta["fixed_variables"])
         lines += ["", f"## With {names} fixed at the base design", "",
                   f"The same levels with those variables held at `{study.design_path.name}`'s values "
@@ -346,12 +391,13 @@ def _summary(study, table, meta, comparison, problem, wall, fixed=None):
     lines += ["", "Files: `pareto.csv` (levels, variables, objectives, every requirement's slack, feasible and "
               "non-dominated flags, solver status), `designs/level_NN.toml` (every level's design)" + (", `nsga2_evaluations.csv`, `comparison.csv`" if comparison
                                                        is not None else "")
-              + (", `pareto_fixed_variables.csv`" if fixed is not None else "") + ", `pareto.png`.", ""]
+              + ((", `pareto_two_parameter_struts.csv`" if meta.get("comparison_label") else
+                  ", `pareto_fixed_variables.csv`") if fixed is not None else "") + ", `pareto.png`.", ""]
     return "\n".join(lines)
 
 
 def replot(out, run_info):
     """Redraw the front from pareto.csv (and nsga2_evaluations.csv)."""
     nsga = pd.read_csv(out / "nsga2_evaluations.csv") if (out / "nsga2_evaluations.csv").exists() else None
-    fixed = pd.read_csv(out / "pareto_fixed_variables.csv") if (out / "pareto_fixed_variables.csv").exists() else None
+    fixed = next((pd.read_csv(out / name) for name in _COMPARISON_FILES.values() if (out / name).exists()), None)
     return plot_pareto(pd.read_csv(out / "pareto.csv"), run_info, out, nsga, fixed)
