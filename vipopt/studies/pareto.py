@@ -204,7 +204,8 @@ def plot_pareto(front, meta, out, nsga=None, fixed=None):
                 ms=4, lw=1, label="NSGA-II front")
     order = np.argsort(front[eps][nd].to_numpy(float))
     ax.plot(front[eps][nd].to_numpy(float)[order], front[obj][nd].to_numpy(float)[order], "o-", color="C0",
-            label="epsilon-constraint (IPOPT), non-dominated")
+            label=("three-parameter struts, " if meta.get("comparison_label", "").startswith("two-parameter") else "")
+            + "epsilon-constraint (IPOPT), non-dominated")
     other = feas & ~nd
     if other.any():
         ax.plot(front[eps][other], front[obj][other], "o", mfc="none", color="C0", label="dominated")
