@@ -420,7 +420,7 @@ def test_isolation_requirement_of_a_three_parameter_design_matches_oracle():
 def test_kyp_certificate_of_a_three_parameter_design():
     """The KYP certificate (``vipopt certify``, on the flexible realisation with the dampers'
     nodes) of the theta_z isolation bound is tight on the oracle's band peak: measured 0.052387
-    against 0.0523870 (about 10 s, hence slow)."""
+    against 0.0523870. Slow: 1.7 s on a quiet machine, 10 s beside a running suite."""
     from vipopt.certify import certify_design
 
     design = zener(paper_design(), 4 * K_STRUT)
