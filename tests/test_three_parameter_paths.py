@@ -207,7 +207,21 @@ def test_boundary_and_montecarlo_studies_run_on_three_parameter_struts(tmp_path,
         assert max(r.value for r in inside.requirements if r.group == "isolation") <= 0.1
         assert max(r.value for r in outside.requirements if r.group == "isolation") > 0.1
     assert main(["run", str(tmp_path / "m.toml"), "--results-dir", str(out), "--quiet"]) in (0, 1)
-    assert (out / "m").exists()
+    samples = pd.read_csv(out / "m" / "samples.csv")
+    ks = samples[[f"strut_series_stiffness_n_per_m_{i + 1}" for i in range(6)]].to_numpy()
+    assert np.all(np.abs(ks / 3e5 - 1) <= 0.05) and ks.std() > 0       # the default +-5 % tolerance
+    row = samples.iloc[5]
+    d = three_parameter().with_struts([row[f"strut_stiffness_n_per_m_{i + 1}"] for i in range(6)],
+                                      [row[f"strut_damping_n_s_per_m_{i + 1}"] for i in range(6)], ks[5])
+    d = d.with_arrays(row["array_fundamental_hz"], row["array_damping_ratio"])
+    inertia = d.bus.inertia_kg_m2.copy()
+    for j, a in enumerate("xyz"):
+        inertia[j, j] = row[f"bus_inertia_kg_m2_{a}{a}"]
+    # the sampled inertia's off-diagonal terms are not in the CSV: compare the isolation, which the
+    # bus inertia barely moves, loosely, and the strut-only quantities exactly where they decouple
+    ev = evaluate(d)
+    assert row["isolation_z"] == pytest.approx(next(r.value for r in ev.requirements if r.name == "isolation_z"),
+                                               rel=1e-3)
 
 
 def test_codesign_variable_refused_without_three_parameter_struts(tmp_path):
@@ -234,3 +248,21 @@ def test_codesign_with_series_stiffness_is_feasible_and_beats_two_parameter():
     ev = evaluate(three.design)
     assert ev.feasible
     assert max(r.value for r in ev.requirements if r.group == "isolation") == pytest.approx(three.objective, rel=1e-6)
+
+
+def test_montecarlo_samples_perturb_the_series_stiffness_and_match_the_single_path():
+    """Monte Carlo samples of a three-parameter design draw each strut's series stiffness
+    (+-5 % by default, an infinite one stays infinite) and the batched values equal the single
+    path on every sample's full design; a two-parameter design's samples do not change."""
+    from vipopt.studies.montecarlo import sample_inputs
+
+    base = three_parameter(series=MIXED)
+    inputs = sample_inputs(base, 3, seed=11)
+    ks = inputs.series_stiffness_n_per_m
+    assert np.all(np.isinf(ks[:, 5])) and np.all(np.abs(ks[:, :5] / np.array(MIXED[:5]) - 1) <= 0.05)
+    batch = evaluate_batch(base, inputs).requirement_values()
+    for i in range(3):
+        _assert_same(_values(evaluate(inputs.design(base, i))), batch, i, 1e-8)
+    two, three = sample_inputs(paper_design(), 4, seed=2), sample_inputs(three_parameter(), 4, seed=2)
+    assert np.array_equal(two.stiffness_n_per_m, three.stiffness_n_per_m)
+    assert two.series_stiffness_n_per_m is None

@@ -49,6 +49,9 @@ OPTIONS = (
           doc="Uniform relative tolerance of each strut's stiffness."),
     Field("strut_damping_rel_tol", "number", 0.1, "unit_interval",
           doc="Uniform relative tolerance of each strut's damping."),
+    Field("strut_series_stiffness_rel_tol", "number", 0.05, "unit_interval",
+          doc="Uniform relative tolerance of each three-parameter strut's series stiffness (unused with "
+              "two-parameter struts)."),
     Field("min_probability", "number", check="unit_interval",
           doc="Target probability of meeting every requirement: met when the 95 % interval's lower end reaches it "
               "(--fail-on-infeasible exits 1 otherwise)."),
@@ -111,8 +114,10 @@ def parse(o, design, source, section):
 
 
 def sample_inputs(design, n, seed=0, array_frequency_rel_sigma=0.05, array_damping_rel_sigma=0.3,
-                  bus_inertia_rel_sigma=0.05, strut_stiffness_rel_tol=0.05, strut_damping_rel_tol=0.1):
-    """Random BatchInputs around a design (see the module docstring)."""
+                  bus_inertia_rel_sigma=0.05, strut_stiffness_rel_tol=0.05, strut_damping_rel_tol=0.1,
+                  strut_series_stiffness_rel_tol=0.05):
+    """Random BatchInputs around a design (see the module docstring). A three-parameter strut's
+    series stiffness is drawn last, so two-parameter designs keep their samples."""
     rng = np.random.default_rng(seed)
     N = design.struts.count
     k = design.struts.stiffness_n_per_m * (1 + strut_stiffness_rel_tol * rng.uniform(-1, 1, (n, N)))
@@ -123,7 +128,10 @@ def sample_inputs(design, n, seed=0, array_frequency_rel_sigma=0.05, array_dampi
     z = z0 * np.exp(array_damping_rel_sigma * rng.standard_normal(n))
     S = np.exp(0.5 * bus_inertia_rel_sigma * rng.standard_normal((n, 3)))
     inertia = S[:, :, None] * design.bus.inertia_kg_m2[None] * S[:, None, :]
-    return BatchInputs(k, c, f, np.minimum(z, 1.0), inertia)
+    ks = None
+    if design.struts.series_stiffness_n_per_m is not None:   # inf (a two-parameter strut) stays inf
+        ks = design.struts.series_stiffness_n_per_m * (1 + strut_series_stiffness_rel_tol * rng.uniform(-1, 1, (n, N)))
+    return BatchInputs(k, c, f, np.minimum(z, 1.0), inertia, series_stiffness_n_per_m=ks)
 
 
 def _evaluate_chunk(base, chunk):
@@ -131,13 +139,7 @@ def _evaluate_chunk(base, chunk):
 
 
 def _split(inputs, size):
-    out = []
-    for start in range(0, len(inputs), size):
-        sl = slice(start, start + size)
-        out.append(BatchInputs(inputs.stiffness_n_per_m[sl], inputs.damping_n_s_per_m[sl],
-                               inputs.array_fundamental_hz[sl], inputs.array_damping_ratio[sl],
-                               inputs.bus_inertia_kg_m2[sl]))
-    return out
+    return [inputs.take(slice(start, start + size)) for start in range(0, len(inputs), size)]
 
 
 def run_montecarlo(design, inputs, backend="serial", chunk=256, workers=0, scheduler_address="", quiet=True):
@@ -151,6 +153,8 @@ def run_montecarlo(design, inputs, backend="serial", chunk=256, workers=0, sched
         for i in range(ch.stiffness_n_per_m.shape[1]):
             f[f"strut_stiffness_n_per_m_{i + 1}"] = ch.stiffness_n_per_m[:, i]
             f[f"strut_damping_n_s_per_m_{i + 1}"] = ch.damping_n_s_per_m[:, i]
+            if ch.series_stiffness_n_per_m is not None:
+                f[f"strut_series_stiffness_n_per_m_{i + 1}"] = ch.series_stiffness_n_per_m[:, i]
         f["array_fundamental_hz"] = ch.array_fundamental_hz
         f["array_damping_ratio"] = ch.array_damping_ratio
         for j, a in enumerate("xyz"):
@@ -165,7 +169,8 @@ def run(study, out, quiet):
     o = study.options
     design = study.design
     inputs = sample_inputs(design, o["samples"], o["seed"], o["array_frequency_rel_sigma"], o["array_damping_rel_sigma"],
-                           o["bus_inertia_rel_sigma"], o["strut_stiffness_rel_tol"], o["strut_damping_rel_tol"])
+                           o["bus_inertia_rel_sigma"], o["strut_stiffness_rel_tol"], o["strut_damping_rel_tol"],
+                           o["strut_series_stiffness_rel_tol"])
     table = run_montecarlo(design, inputs, o["backend"], o["chunk"], o["workers"], o["scheduler_address"], quiet)
     write_csv(table, out / "samples.csv")
     rows = []
@@ -188,7 +193,10 @@ def run(study, out, quiet):
              f"{len(table)} samples around `{study.design_path.name}` (seed {o['seed']}, backend {o['backend']}):",
              f"array frequency sigma {o['array_frequency_rel_sigma']:g} and damping sigma {o['array_damping_rel_sigma']:g} "
              f"(log-normal), bus inertia sigma {o['bus_inertia_rel_sigma']:g}, strut stiffness +-{o['strut_stiffness_rel_tol']:g}"
-             f" and damping +-{o['strut_damping_rel_tol']:g} (uniform, per strut). Every sample is evaluated with the",
+             f" and damping +-{o['strut_damping_rel_tol']:g}"
+             + (f" and series stiffness +-{o['strut_series_stiffness_rel_tol']:g}"
+                if design.struts.series_stiffness_n_per_m is not None else "")
+             + " (uniform, per strut). Every sample is evaluated with the",
              "full requirement set (batched, exact extrema and crossings).", "",
              f"The intervals are {100 * CONFIDENCE:g} % Wilson score intervals of the probability (Wilson 1927, "
              f"JASA 22:209), from the {len(table)} samples: the sampling uncertainty of the estimate, not a model error.",
