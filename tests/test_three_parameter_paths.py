@@ -266,3 +266,19 @@ def test_montecarlo_samples_perturb_the_series_stiffness_and_match_the_single_pa
     two, three = sample_inputs(paper_design(), 4, seed=2), sample_inputs(three_parameter(), 4, seed=2)
     assert np.array_equal(two.stiffness_n_per_m, three.stiffness_n_per_m)
     assert two.series_stiffness_n_per_m is None
+
+
+@pytest.mark.slow
+def test_kyp_certificates_prove_the_band_peaks_of_three_parameter_struts():
+    """The frequency-domain (KYP) certificate of every isolation direction holds on the
+    realisation with the relaxation states and is within 1e-6 of the exact band peak."""
+    from vipopt.analysis import isolation_peaks
+    from vipopt.certify import certify_design
+
+    d = three_parameter(series=MIXED)
+    peaks = isolation_peaks(build_model(d), d.requirements.isolation_band_min_hz)
+    for cert in certify_design(d):
+        assert cert.proves_requirement
+        peak = peaks[cert.direction].transmissibility
+        assert cert.exact_peak == pytest.approx(peak, rel=1e-9)
+        assert peak <= cert.certified_bound <= peak * (1 + 1e-6)
