@@ -282,3 +282,20 @@ def test_kyp_certificates_prove_the_band_peaks_of_three_parameter_struts():
         peak = peaks[cert.direction].transmissibility
         assert cert.exact_peak == pytest.approx(peak, rel=1e-9)
         assert peak <= cert.certified_bound <= peak * (1 + 1e-6)
+
+
+def test_evaluate_json_and_check_on_a_three_parameter_design_file(tmp_path, capsys):
+    """`vipopt evaluate --json` names the strut model and lists one real relaxation mode per
+    relaxing strut; `vipopt check` gives the verdict of the single path."""
+    import json
+
+    path = _write(tmp_path, "d3.toml", design_to_toml(three_parameter(series=MIXED)))
+    assert main(["evaluate", str(path), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["strut_model"] == "three_parameter"
+    kinds = np.array(out["mode_kinds"])
+    assert (kinds == "relaxation").sum() == 5
+    zeta = np.array(out["damping_ratios"])
+    assert np.all(zeta[kinds == "relaxation"] == 1.0) and np.all(zeta[kinds != "relaxation"] < 1.0)
+    expected = 0 if evaluate(load_design(path)).feasible else 1
+    assert main(["check", str(path)]) == expected

@@ -98,12 +98,14 @@ def _cmd_evaluate(args):
     model = build_model(design)
     ev = evaluate(design, model)
     participation = design_participation(design)
+    labels, share = mode_labels(model)
     if args.json:
         out = ev.to_json_dict()
+        out["mode_kinds"] = labels
+        out["strut_model"] = design.struts.model
         out["array_participation"] = [p.to_json_dict() for p in participation]
         print(json.dumps(jsonable(out), indent=2, allow_nan=False))
         return 0
-    labels, share = mode_labels(model)
     print("modes: 6 rigid-body modes at 0 Hz, then the coupled flexible modes")
     print(f"  {'f (Hz)':>10}  {'damping ratio':>13}  {'moves':<8}  array share of kinetic energy")
     for f, z, label, a in zip(ev.natural_frequencies_hz, ev.damping_ratios, labels, share):
