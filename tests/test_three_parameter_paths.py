@@ -299,3 +299,22 @@ def test_evaluate_json_and_check_on_a_three_parameter_design_file(tmp_path, caps
     assert np.all(zeta[kinds == "relaxation"] == 1.0) and np.all(zeta[kinds != "relaxation"] < 1.0)
     expected = 0 if evaluate(load_design(path)).feasible else 1
     assert main(["check", str(path)]) == expected
+
+
+def test_uncertainty_box_holds_the_series_stiffness_as_a_design_key():
+    """`design_keys = {"struts.series_stiffness_n_per_m" = t}` scales every strut's series
+    stiffness by 1 + t u (an infinite one stays infinite), and the box's batched evaluation
+    equals the single path at each point."""
+    from vipopt.robust import UncertaintyBox
+
+    d = three_parameter(series=MIXED)
+    box = UncertaintyBox(strut_stiffness_rel_tol=0.05, array_fundamental_rel_tol=0.05,
+                         design_keys={"struts.series_stiffness_n_per_m": 0.1})
+    U = np.random.default_rng(0).uniform(-1, 1, (2, box.dimension(6)))
+    values, _ = box.evaluate(d, U)
+    for i in range(2):
+        di = box.design_at(d, U[i])
+        ratio = di.struts.series_stiffness_n_per_m[:5] / np.array(MIXED[:5])
+        assert np.allclose(ratio, ratio[0]) and abs(ratio[0] - 1) <= 0.1 and ratio[0] != 1
+        assert math.isinf(di.struts.series_stiffness_n_per_m[5])
+        _assert_same(_values(evaluate(di)), values, i, 1e-8)

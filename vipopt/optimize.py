@@ -1021,12 +1021,17 @@ class CoDesignProblem:
             k_s, c_s, f_s, z_s, delta, ctrl_s = self.uncertainty.scenario(d, k, c, f0, zeta, q, ctrl)
             # the design keys the symbolic model cannot carry are fixed at the slot's scenario
             d_s = self._slot_designs.get(j, d)
+            series_s = ctrl_args["series_stiffness"]
+            if series_s is not None and d_s is not d:   # a box key on the series stiffness scales the variable
+                ratio = (np.asarray(d_s.struts.series_stiffness_n_per_m, float)
+                         / np.asarray(d.struts.series_stiffness_n_per_m, float))
+                series_s = series_s * ca.DM(ratio)
             sym_s = SymbolicModel(d_s, k_s, c_s, f_s if has_arrays else 1.0, z_s if has_arrays else 0.0,
                                   bus_inertia_delta=delta,
                                   gains={key: ctrl_s[key] for key in ("kp", "ki", "kd") if key in ctrl_s},
                                   derivative_filter_hz=ctrl_s.get("filter_hz"),
                                   plant_norm_growth=ctrl_args["plant_norm_growth"],
-                                  series_stiffness=ctrl_args["series_stiffness"])
+                                  series_stiffness=series_s)
             blocks += requirement_blocks(sym_s, f_s, ca.sum1(k_s) / d.struts.count, False,
                                          self._scenario_start + j * self._scenario_dim)
 

@@ -283,7 +283,9 @@ def _design_key_names():
     from .parameters import ALIASES, BATCH_KEYS, BATCH_PARAMETERS, SCALE_PARAMETERS, parameter_names
 
     own = set(BATCH_PARAMETERS) - set(BATCH_KEYS)
-    return tuple(n for n in parameter_names() if "." in n and n not in ALIASES and n not in own
+    # the series stiffness of three-parameter struts is not one of the box's own quantities
+    series = "struts.series_stiffness_n_per_m"
+    return tuple(n for n in parameter_names() if "." in n and (n not in ALIASES or n == series) and n not in own
                  and n not in SCALE_PARAMETERS and not n.startswith(("requirements.", "arrays.frequencies_hz")))
 
 
