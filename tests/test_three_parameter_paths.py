@@ -318,3 +318,21 @@ def test_uncertainty_box_holds_the_series_stiffness_as_a_design_key():
         assert np.allclose(ratio, ratio[0]) and abs(ratio[0] - 1) <= 0.1 and ratio[0] != 1
         assert math.isinf(di.struts.series_stiffness_n_per_m[5])
         _assert_same(_values(evaluate(di)), values, i, 1e-8)
+
+
+def test_time_simulation_steady_state_matches_the_frequency_domain():
+    """The time-domain simulation (exact ZOH of the realisation with the relaxation states)
+    settles to the 100 Hz bus-rate phasor of the frequency-domain solve with y(jw); the
+    two-parameter struts' phasor is 20-30 % away, so the check sees the third parameter."""
+    from vipopt.simulation import harmonic_rate_response, simulate
+
+    jitter = load_design(ROOT / "studies" / "jitter_design.toml")
+    d = three_parameter(jitter, MIXED)
+    run = simulate(d, duration_s=6.0, initial_attitude_deg=(0.0, 0.0, 0.0))
+    y, t = run.bus_rate_rad_s[-4000:], run.time_s[-4000:]
+    f, phasors = harmonic_rate_response(d)
+    _, phasors_two = harmonic_rate_response(jitter)
+    e = np.exp(2j * np.pi * f[0] * t)
+    fit = np.linalg.lstsq(np.column_stack([e, e.conj(), np.ones_like(t), t]), y.astype(complex), rcond=None)[0]
+    assert np.abs(2 * fit[0] - phasors[0]).max() <= 2e-3 * np.abs(phasors[0]).max()
+    assert np.abs(phasors_two[0] - phasors[0]).max() >= 0.1 * np.abs(phasors[0]).max()
