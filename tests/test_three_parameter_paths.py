@@ -207,7 +207,21 @@ def test_boundary_and_montecarlo_studies_run_on_three_parameter_struts(tmp_path,
         assert max(r.value for r in inside.requirements if r.group == "isolation") <= 0.1
         assert max(r.value for r in outside.requirements if r.group == "isolation") > 0.1
     assert main(["run", str(tmp_path / "m.toml"), "--results-dir", str(out), "--quiet"]) in (0, 1)
-    assert (out / "m").exists()
+    samples = pd.read_csv(out / "m" / "samples.csv")
+    ks = samples[[f"strut_series_stiffness_n_per_m_{i + 1}" for i in range(6)]].to_numpy()
+    assert np.all(np.abs(ks / 3e5 - 1) <= 0.05) and ks.std() > 0       # the default +-5 % tolerance
+    row = samples.iloc[5]
+    d = three_parameter().with_struts([row[f"strut_stiffness_n_per_m_{i + 1}"] for i in range(6)],
+                                      [row[f"strut_damping_n_s_per_m_{i + 1}"] for i in range(6)], ks[5])
+    d = d.with_arrays(row["array_fundamental_hz"], row["array_damping_ratio"])
+    inertia = d.bus.inertia_kg_m2.copy()
+    for j, a in enumerate("xyz"):
+        inertia[j, j] = row[f"bus_inertia_kg_m2_{a}{a}"]
+    # the sampled inertia's off-diagonal terms are not in the CSV: compare the isolation, which the
+    # bus inertia barely moves, loosely, and the strut-only quantities exactly where they decouple
+    ev = evaluate(d)
+    assert row["isolation_z"] == pytest.approx(next(r.value for r in ev.requirements if r.name == "isolation_z"),
+                                               rel=1e-3)
 
 
 def test_codesign_variable_refused_without_three_parameter_struts(tmp_path):
@@ -234,3 +248,91 @@ def test_codesign_with_series_stiffness_is_feasible_and_beats_two_parameter():
     ev = evaluate(three.design)
     assert ev.feasible
     assert max(r.value for r in ev.requirements if r.group == "isolation") == pytest.approx(three.objective, rel=1e-6)
+
+
+def test_montecarlo_samples_perturb_the_series_stiffness_and_match_the_single_path():
+    """Monte Carlo samples of a three-parameter design draw each strut's series stiffness
+    (+-5 % by default, an infinite one stays infinite) and the batched values equal the single
+    path on every sample's full design; a two-parameter design's samples do not change."""
+    from vipopt.studies.montecarlo import sample_inputs
+
+    base = three_parameter(series=MIXED)
+    inputs = sample_inputs(base, 3, seed=11)
+    ks = inputs.series_stiffness_n_per_m
+    assert np.all(np.isinf(ks[:, 5])) and np.all(np.abs(ks[:, :5] / np.array(MIXED[:5]) - 1) <= 0.05)
+    batch = evaluate_batch(base, inputs).requirement_values()
+    for i in range(3):
+        _assert_same(_values(evaluate(inputs.design(base, i))), batch, i, 1e-8)
+    two, three = sample_inputs(paper_design(), 4, seed=2), sample_inputs(three_parameter(), 4, seed=2)
+    assert np.array_equal(two.stiffness_n_per_m, three.stiffness_n_per_m)
+    assert two.series_stiffness_n_per_m is None
+
+
+@pytest.mark.slow
+def test_kyp_certificates_prove_the_band_peaks_of_three_parameter_struts():
+    """The frequency-domain (KYP) certificate of every isolation direction holds on the
+    realisation with the relaxation states and is within 1e-6 of the exact band peak."""
+    from vipopt.analysis import isolation_peaks
+    from vipopt.certify import certify_design
+
+    d = three_parameter(series=MIXED)
+    peaks = isolation_peaks(build_model(d), d.requirements.isolation_band_min_hz)
+    for cert in certify_design(d):
+        assert cert.proves_requirement
+        peak = peaks[cert.direction].transmissibility
+        assert cert.exact_peak == pytest.approx(peak, rel=1e-9)
+        assert peak <= cert.certified_bound <= peak * (1 + 1e-6)
+
+
+def test_evaluate_json_and_check_on_a_three_parameter_design_file(tmp_path, capsys):
+    """`vipopt evaluate --json` names the strut model and lists one real relaxation mode per
+    relaxing strut; `vipopt check` gives the verdict of the single path."""
+    import json
+
+    path = _write(tmp_path, "d3.toml", design_to_toml(three_parameter(series=MIXED)))
+    assert main(["evaluate", str(path), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["strut_model"] == "three_parameter"
+    kinds = np.array(out["mode_kinds"])
+    assert (kinds == "relaxation").sum() == 5
+    zeta = np.array(out["damping_ratios"])
+    assert np.all(zeta[kinds == "relaxation"] == 1.0) and np.all(zeta[kinds != "relaxation"] < 1.0)
+    expected = 0 if evaluate(load_design(path)).feasible else 1
+    assert main(["check", str(path)]) == expected
+
+
+def test_uncertainty_box_holds_the_series_stiffness_as_a_design_key():
+    """`design_keys = {"struts.series_stiffness_n_per_m" = t}` scales every strut's series
+    stiffness by 1 + t u (an infinite one stays infinite), and the box's batched evaluation
+    equals the single path at each point."""
+    from vipopt.robust import UncertaintyBox
+
+    d = three_parameter(series=MIXED)
+    box = UncertaintyBox(strut_stiffness_rel_tol=0.05, array_fundamental_rel_tol=0.05,
+                         design_keys={"struts.series_stiffness_n_per_m": 0.1})
+    U = np.random.default_rng(0).uniform(-1, 1, (2, box.dimension(6)))
+    values, _ = box.evaluate(d, U)
+    for i in range(2):
+        di = box.design_at(d, U[i])
+        ratio = di.struts.series_stiffness_n_per_m[:5] / np.array(MIXED[:5])
+        assert np.allclose(ratio, ratio[0]) and abs(ratio[0] - 1) <= 0.1 and ratio[0] != 1
+        assert math.isinf(di.struts.series_stiffness_n_per_m[5])
+        _assert_same(_values(evaluate(di)), values, i, 1e-8)
+
+
+def test_time_simulation_steady_state_matches_the_frequency_domain():
+    """The time-domain simulation (exact ZOH of the realisation with the relaxation states)
+    settles to the 100 Hz bus-rate phasor of the frequency-domain solve with y(jw); the
+    two-parameter struts' phasor is 20-30 % away, so the check sees the third parameter."""
+    from vipopt.simulation import harmonic_rate_response, simulate
+
+    jitter = load_design(ROOT / "studies" / "jitter_design.toml")
+    d = three_parameter(jitter, MIXED)
+    run = simulate(d, duration_s=6.0, initial_attitude_deg=(0.0, 0.0, 0.0))
+    y, t = run.bus_rate_rad_s[-4000:], run.time_s[-4000:]
+    f, phasors = harmonic_rate_response(d)
+    _, phasors_two = harmonic_rate_response(jitter)
+    e = np.exp(2j * np.pi * f[0] * t)
+    fit = np.linalg.lstsq(np.column_stack([e, e.conj(), np.ones_like(t), t]), y.astype(complex), rcond=None)[0]
+    assert np.abs(2 * fit[0] - phasors[0]).max() <= 2e-3 * np.abs(phasors[0]).max()
+    assert np.abs(phasors_two[0] - phasors[0]).max() >= 0.1 * np.abs(phasors[0]).max()
