@@ -35,6 +35,7 @@ last point: an exchange method. A design that still fails is reported infeasible
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -42,14 +43,17 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from .design import AXES, DIRECTIONS
-from .layout import BUS_ROTATION, TORQUE
+from .design import AXES, DIRECTIONS, HEXAPOD_PARAMETERS, MAX_HALF_SPACING_DEG
+from .errors import DesignError
+from .geometry import hexapod_joints_m, skew
+from .layout import (BUS_ROTATION, BUS_TRANSLATION, PAYLOAD, PAYLOAD_ROTATION, PAYLOAD_TRANSLATION, RIGID_DOFS,
+                     RIGID_ROTATION, TORQUE)
 from .control_law import CONTROLLER_KEYS, control_law, pid_frequency_response
 from .requirements import evaluate, group, requirement_set, slack
 from .sigint import deferred_sigint
-from .structure import assemble, parametric_structure, rigid_rotation_gain
+from .structure import assemble, build_model, mass_matrix, parametric_structure, rigid_body_modes, rigid_rotation_gain
 
-__all__ = ["HESSIANS", "CONTROLLER_VARIABLES", "ipopt_hessian_options", "DesignVariable", "CoDesignProblem", "OptimizationResult", "RobustResult", "Objective", "OBJECTIVES",
+__all__ = ["HESSIANS", "CONTROLLER_VARIABLES", "GEOMETRY_VARIABLES", "check_geometry_variables", "ipopt_hessian_options", "DesignVariable", "CoDesignProblem", "OptimizationResult", "RobustResult", "Objective", "OBJECTIVES",
            "VARIABLES", "SymbolicModel"]
 
 TWO_PI = 2.0 * np.pi
@@ -66,9 +70,51 @@ def ipopt_hessian_options(hessian):
 #: Controller design variables: ``[controller]`` keys (per axis or shared).
 CONTROLLER_VARIABLES = tuple(CONTROLLER_KEYS)
 
+#: Hexapod geometry variables: ``[struts]`` keys, spelled as the sweep parameters spell them. The
+#: four hexapod parameters need a design that gives its joints by them; the joint-plane
+#: separation h works with explicit joint lists too.
+GEOMETRY_VARIABLES = tuple(f"struts.{name}" for name in HEXAPOD_PARAMETERS) + ("struts.joint_plane_separation_m",)
+
 #: Design variables and the design quantity each sets.
 VARIABLES = ("strut_stiffness_n_per_m", "strut_damping_n_s_per_m", "array_fundamental_hz",
-             "array_damping_ratio") + CONTROLLER_VARIABLES
+             "array_damping_ratio") + CONTROLLER_VARIABLES + GEOMETRY_VARIABLES
+
+
+def check_geometry_variables(design, variables, source=None, key_format="{name}"):
+    """Refuse geometry variables that the base design cannot carry, or out-of-range bounds.
+
+    Parameters
+    ----------
+    design : Design
+    variables : sequence of DesignVariable
+    source : str, optional
+        The file named in the message.
+    key_format : str
+        The key named in the message, formatted with the variable's ``name``.
+
+    Raises
+    ------
+    DesignError
+        A hexapod parameter as a variable on a design with explicit joint lists; a radius or
+        separation bound that is not positive; a half spacing outside [0, MAX_HALF_SPACING_DEG].
+    """
+    for v in variables:
+        if v.name not in GEOMETRY_VARIABLES:
+            continue
+        key = key_format.format(name=v.name)
+        field_name = v.name.split(".", 1)[1]
+        if field_name in HEXAPOD_PARAMETERS and not design.struts.parametric:
+            raise DesignError(f"a geometry variable needs the joints given by the hexapod parameters ("
+                              f"{', '.join(HEXAPOD_PARAMETERS)}), found explicit joint lists (upper_joints_m, "
+                              "lower_joints_m)", source, key)
+        if field_name.endswith("_half_spacing_deg"):
+            ok, expected = 0.0 <= v.lower and v.upper <= MAX_HALF_SPACING_DEG, f"within [0, {MAX_HALF_SPACING_DEG:g}] deg"
+        else:
+            ok, expected = v.lower > 0.0, "positive (m)"
+        if not ok:
+            raise DesignError(f"expected bounds {expected}, found [{v.lower!r}, {v.upper!r}]", source, key)
+        if v.scale == "log" and v.lower <= 0.0:
+            raise DesignError(f"expected a positive lower bound on a log scale, found {v.lower!r}", source, key)
 
 @dataclass(frozen=True)
 class Objective:
@@ -160,7 +206,8 @@ _BUS_ROWS = list(range(BUS_ROTATION.start, BUS_ROTATION.stop))
 class _CasadiOps:
     @staticmethod
     def const(a):
-        return ca.DM(np.asarray(a, float))
+        # symbolic pieces (the strut basis of a symbolic geometry) pass through
+        return a if isinstance(a, (ca.MX, ca.SX)) else ca.DM(np.asarray(a, float))
 
     @staticmethod
     def diag(v):
@@ -168,6 +215,119 @@ class _CasadiOps:
 
 
 CASADI_OPS = _CasadiOps()
+
+
+class _Stack(list):
+    """Symbolic matrices stacked like an ndarray of shape (N, rows, cols), for :func:`assemble`."""
+
+    @property
+    def shape(self):
+        return (len(self),) + tuple(self[0].shape)
+
+
+def _skew(v):
+    """Cross-product matrix v^x of a CasADi 3-vector."""
+    return ca.vertcat(ca.horzcat(0, -v[2], v[1]), ca.horzcat(v[2], 0, -v[0]), ca.horzcat(-v[1], v[0], 0))
+
+
+def _symbolic_joints(struts, geometry):
+    """Joints p_i, q_i (lists of CasADi 3-vectors, m) for symbolic hexapod parameters.
+
+    Parameters
+    ----------
+    struts : Struts
+        The base geometry: its hexapod parameters stand in for those not in ``geometry``; with
+        explicit joint lists and no hexapod parameter in ``geometry``, its joints.
+    geometry : dict
+        Hexapod parameter name (:data:`vipopt.design.HEXAPOD_PARAMETERS`) to a CasADi scalar.
+
+    Returns
+    -------
+    upper, lower : list of casadi.MX or casadi.DM, shape (3, 1) each
+
+    References
+    ----------
+    :func:`vipopt.geometry.hexapod_joints_m` (docs/model.md, "Hexapod parameters"):
+    p_i = R_u [cos phi_i, sin phi_i, 0], phi_i = sigma (120 k + alpha_u) and
+    q_i = R_l [cos psi_i, sin psi_i, 0], psi_i = sigma (120 k + 60 - alpha_l), sigma = +1 for
+    struts 1-3 and -1 for 4-6; written as the pair centre (exact, from hexapod_joints_m at unit
+    radius and zero spacing) rotated by the offset sigma alpha_u or -sigma alpha_l.
+    """
+    if not any(name in geometry for name in HEXAPOD_PARAMETERS):
+        return ([ca.DM(p) for p in np.asarray(struts.upper_joints_m, float)],
+                [ca.DM(q) for q in np.asarray(struts.lower_joints_m, float)])
+    r_u, r_l, a_u, a_l = (geometry.get(name, getattr(struts, name)) for name in HEXAPOD_PARAMETERS)
+    centre_u, centre_l = hexapod_joints_m(1.0, 1.0, 0.0, 0.0)
+    deg = math.pi / 180.0
+
+    def on_circle(radius, centre, offset_deg):
+        c, s_ = centre[0], centre[1]
+        cd, sd = ca.cos(offset_deg * deg), ca.sin(offset_deg * deg)
+        return ca.vertcat(radius * (c * cd - s_ * sd), radius * (s_ * cd + c * sd), 0)
+
+    upper, lower = [], []
+    for i in range(len(centre_u)):
+        sigma = 1.0 if i < 3 else -1.0
+        upper.append(on_circle(r_u, centre_u[i], sigma * a_u))
+        lower.append(on_circle(r_l, centre_l[i], -sigma * a_l))
+    return upper, lower
+
+
+def _symbolic_strut_basis(design, n, geometry):
+    """Unit strut stiffness matrices and output rows for a symbolic geometry.
+
+    Parameters
+    ----------
+    design : Design
+        The base design (r_db, and the geometry not in ``geometry``).
+    n : int
+        Degrees of freedom, 12 + sum m_j.
+    geometry : dict
+        ``[struts]`` key without the section (a hexapod parameter or ``joint_plane_separation_m``)
+        to a CasADi scalar.
+
+    Returns
+    -------
+    K_unit, E_unit : _Stack of casadi.MX, (n, n) and (6, n) each
+        G_i^T s_i s_i^T G_i and [J_i; (q_i + r_db)^x J_i], as :func:`vipopt.structure.strut_basis`.
+
+    References
+    ----------
+    Eqs. 9-10 and 12, seed paper: s_i = (p_i + h e_z - q_i) / |p_i + h e_z - q_i|,
+    G_i = [E_3, -p_i^x, -E_3, (q_i + r_db)^x, 0_(3 x 3m)], J_i = s_i s_i^T G_i
+    (docs/model.md, "Stiffness and damping matrices").
+    """
+    assert (PAYLOAD_TRANSLATION.start, PAYLOAD_ROTATION.start, BUS_TRANSLATION.start, BUS_ROTATION.start,
+            RIGID_DOFS) == (0, 3, 6, 9, 12)   # the column order of G_i below
+    h = geometry.get("joint_plane_separation_m", design.struts.joint_plane_separation_m)
+    upper, lower = _symbolic_joints(design.struts, geometry)
+    r_db = ca.DM(np.asarray(design.bus.base_platform_offset_m, float))
+    e_z = ca.DM([0.0, 0.0, 1.0])
+    eye = ca.DM.eye(3)
+    K_unit, E_unit = _Stack(), _Stack()
+    for p_i, q_i in zip(upper, lower):
+        v = p_i + h * e_z - q_i
+        s_i = v / ca.sqrt(ca.sumsqr(v))
+        lever = q_i + r_db
+        G = ca.horzcat(eye, -_skew(p_i), -eye, _skew(lever), ca.DM.zeros(3, n - RIGID_DOFS))
+        g = s_i.T @ G                                       # elongation per unit x: s_i^T G_i
+        K_unit.append(g.T @ g)
+        J = s_i @ g                                         # J_i of Eq. 10
+        E_unit.append(ca.vertcat(J, _skew(lever) @ J))
+    return K_unit, E_unit
+
+
+def _symbolic_rigid_modes(design, n, h):
+    """The six rigid-body modes for a symbolic joint-plane separation h (m), shape (n, 6).
+
+    The modes of :func:`vipopt.structure.rigid_body_modes` carry the upper joint-plane centre on
+    t = theta x r_u, r_u = r_db + h e_z, so only that block depends on h, linearly:
+    Phi(h) = Phi(h_0) - (h - h_0) [0; skew(e_z) in the payload-translation rows of the rotations].
+    """
+    d_phi = np.zeros((n, 6))
+    d_phi[PAYLOAD_TRANSLATION, RIGID_ROTATION] = -skew([0.0, 0.0, 1.0])
+    h0 = design.struts.joint_plane_separation_m
+    return ca.DM(rigid_body_modes(design)) + (h - h0) * ca.DM(d_phi)
 
 
 def _cmul(a, b):
@@ -214,6 +374,12 @@ class SymbolicModel:
         For a sampled law: how much larger than the base design's the plant's state matrix may
         become over the variables' range (it sets the squarings of the symbolic matrix
         exponential, :func:`_expm`).
+    geometry : dict, optional
+        ``[struts]`` geometry key without the section (a hexapod parameter, or
+        ``joint_plane_separation_m``) to a symbolic or numeric value. The unit strut matrices
+        then are CasADi expressions of it (:func:`_symbolic_strut_basis`) on the same assembly;
+        with h among them the rigid modes Phi(h) are symbolic too, and the flexible basis the
+        M-orthogonal projection Q = Q_0 - Phi (Phi^T M Phi)^-1 Phi^T M Q_0, as for the bus inertia.
 
     Notes
     -----
@@ -224,7 +390,7 @@ class SymbolicModel:
     """
 
     def __init__(self, design, k, c, f_fund, zeta, bus_inertia_delta=None, gains=None, derivative_filter_hz=None,
-                 plant_norm_growth=1.0):
+                 plant_norm_growth=1.0, geometry=None):
         self.design = design
         ps = parametric_structure(design)
         self.ps = ps
@@ -233,9 +399,15 @@ class SymbolicModel:
         z = zeta * ca.DM.ones(m_total, 1) if m_total else ca.DM.zeros(0, 1)
         kk = [k[i] for i in range(design.struts.count)]
         cc = [c[i] for i in range(design.struts.count)]
-        K, C, K_e, C_e = assemble(ps, kk, cc, omega, z, CASADI_OPS)
+        geometry = geometry or {}
+        ps_struts = ps
+        if geometry:
+            K_unit, E_unit = _symbolic_strut_basis(design, ps.M.shape[0], geometry)
+            ps_struts = dataclasses.replace(ps, K_unit=K_unit, E_unit=E_unit)
+        K, C, K_e, C_e = assemble(ps_struts, kk, cc, omega, z, CASADI_OPS)
         U = ca.DM(ps.U)
-        if bus_inertia_delta is None:
+        h = geometry.get("joint_plane_separation_m")
+        if bus_inertia_delta is None and h is None:
             M = ca.DM(ps.M)
             Q = ca.DM(ps.flexible_basis)
             self.rigid_gain = ca.DM(rigid_rotation_gain(ps))
@@ -245,8 +417,8 @@ class SymbolicModel:
             E = np.zeros((n, 3))
             E[BUS_ROTATION, :] = np.eye(3)
             E = ca.DM(E)
-            M = ca.DM(ps.M) + E @ bus_inertia_delta @ E.T
-            Phi = ca.DM(ps.rigid_modes)
+            M = ca.DM(ps.M) + (0 if bus_inertia_delta is None else E @ bus_inertia_delta @ E.T)
+            Phi = ca.DM(ps.rigid_modes) if h is None else _symbolic_rigid_modes(design, n, h)
             rigid = Phi.T @ M @ Phi
             Q = ca.DM(ps.flexible_basis) - Phi @ ca.solve(rigid, Phi.T @ M @ ca.DM(ps.flexible_basis))
             gain = Phi[_BUS_ROWS, :] @ ca.solve(rigid, Phi.T @ U)
@@ -382,6 +554,20 @@ class SymbolicModel:
         return (kr[i] * cr[i, i] - kim[i] * ci[i, i], kr[i] * ci[i, i] + kim[i] * cr[i, i])
 
 
+def _suspension_scale(design, sym):
+    """How far the payload's suspension frequencies have moved from the base design's.
+
+    sqrt(tr(M_pp^-1 K_pp) / tr(M_pp^-1 K_pp,0)), with M_pp and K_pp the payload blocks of M and
+    of the symbolic K (struts only) and K_pp,0 the base design's: tr(M_pp^-1 K_pp) is the sum of
+    the squared suspension frequencies with the bus held. With the geometry fixed and one
+    stiffness for every strut it is sqrt(k / k_base), the scale without geometry variables.
+    """
+    M_pp_inv = np.linalg.inv(mass_matrix(design)[PAYLOAD, PAYLOAD])
+    K_pp0 = build_model(design).K[PAYLOAD, PAYLOAD]
+    rows = list(range(PAYLOAD.start, PAYLOAD.stop))
+    return ca.sqrt(ca.trace(ca.DM(M_pp_inv) @ sym.K[rows, rows]) / float(np.trace(M_pp_inv @ K_pp0)))
+
+
 def _squarings(design, loop_model, period_s, growth):
     """Squarings of the scaling-and-squaring exponential of the sampled plant: 2^-s ||[A B] T||_1
     <= 1/16 over the variables' range (the base design's norm times ``growth``), where the
@@ -415,8 +601,9 @@ class OptimizationResult:
     ----------
     values : dict
         Design variable name to its value (physical units; an array when per strut).
-    design : Design
-        The design at the optimum.
+    design : Design or None
+        The design at the optimum; None when the design there is refused (geometry variables at
+        a mechanism), and then ``requirements`` is empty, ``objective`` NaN and ``message`` says why.
     objective : float
         Objective at the optimum from the exact checks (physical units of the objective).
     feasible : bool
@@ -648,6 +835,7 @@ class CoDesignProblem:
                 raise ValueError(f"variable: expected one of {', '.join(VARIABLES)}, found {n!r}")
         if len(set(names)) != len(names):
             raise ValueError("variables: each may appear once")
+        check_geometry_variables(design, variables)
         zetas = np.concatenate([np.asarray(a.damping_ratio, float) for a in design.arrays]) if design.arrays else []
         if len(zetas) and not np.all(zetas == zetas[0]):
             raise ValueError("design: the symbolic model gives every array mode one damping ratio; found "
@@ -728,12 +916,31 @@ class CoDesignProblem:
                 out[slot] = [val[j] if v.per_axis else val[0] for j in range(3)]
         return out
 
-    def design_at(self, z):
-        """The numeric Design for a scaled vector."""
-        import dataclasses
+    def geometry_values(self, z, lib=np):
+        """The geometry variables' physical values for a scaled vector: ``[struts]`` key (without
+        the section) to a number, or to a CasADi scalar with ``lib=casadi``; only the variables."""
+        layout, _ = self.variable_layout()
+        out = {}
+        for name, (v, sl) in layout.items():
+            if name in GEOMETRY_VARIABLES:
+                val = v.from_scaled(z[sl])
+                out[name.split(".", 1)[1]] = float(np.ravel(val)[0]) if lib is np else val[0]
+        return out
 
+    def design_at(self, z):
+        """The numeric Design for a scaled vector.
+
+        Raises
+        ------
+        DesignError
+            When the geometry variables make the struts a mechanism (or another design check fails).
+        """
         k, c, f, zeta = self.physical(np.asarray(z, float))
-        d = self.design.with_struts(k, c)
+        d = self.design
+        geometry = self.geometry_values(np.asarray(z, float))
+        if geometry:
+            d = d.replace(struts=dataclasses.replace(d.struts, **geometry))
+        d = d.with_struts(k, c)
         names = [v.name for v in self.variables]
         if "array_fundamental_hz" in names or "array_damping_ratio" in names:
             d = d.with_arrays(fundamental_hz=float(np.asarray(f).ravel()[0]) if "array_fundamental_hz" in names else None,
@@ -748,7 +955,9 @@ class CoDesignProblem:
     def design_values(design):
         """Every variable's value in a design (physical units): per strut, per axis or scalar."""
         c = design.controller
-        return {"strut_stiffness_n_per_m": np.asarray(design.struts.stiffness_n_per_m, float),
+        geometry = {key: math.nan if getattr(design.struts, key.split(".", 1)[1]) is None
+                    else float(getattr(design.struts, key.split(".", 1)[1])) for key in GEOMETRY_VARIABLES}
+        return {**geometry, "strut_stiffness_n_per_m": np.asarray(design.struts.stiffness_n_per_m, float),
                 "strut_damping_n_s_per_m": np.asarray(design.struts.damping_n_s_per_m, float),
                 "array_fundamental_hz": (min(float(np.min(a.frequencies_hz)) for a in design.arrays)
                                          if design.arrays else 1.0),
@@ -760,7 +969,11 @@ class CoDesignProblem:
 
     def variable_values(self, z):
         """Each variable's physical value at a scaled vector: an array per strut or axis, else a number."""
-        values = self.design_values(self.design_at(z))
+        try:
+            values = self.design_values(self.design_at(z))
+        except DesignError:   # a mechanism geometry: the values straight from the scaled vector
+            layout, _ = self.variable_layout()
+            values = {name: v.from_scaled(np.asarray(z, float)[sl]) for name, (v, sl) in layout.items()}
         return {v.name: np.array(values[v.name]) if (v.per_strut or v.per_axis) else float(np.mean(values[v.name]))
                 for v in self.variables}
 
@@ -794,7 +1007,11 @@ class CoDesignProblem:
         tq_abs = list(np.geomspace(1e-3, req.torque_band_max_hz, 40))
         tq_rel = list(np.geomspace(0.9, 1.6, 36))  # times the array fundamental, capped at the band edge
         gm_abs = list(np.geomspace(self.gm_band_min_hz, 200.0, 50))
-        gm_rel = list(np.geomspace(3.0, 25.0, 60))  # times sqrt(k / k_base): follows the suspension modes
+        # times sqrt(k / k_base) (or the suspension scale): follows the suspension modes; twice as
+        # dense with geometry variables, whose designs have lighter suspension damping and array
+        # modes among the suspension modes
+        geometric = any(v.name in GEOMETRY_VARIABLES for v in self.variables)
+        gm_rel = list(np.geomspace(3.0, 25.0, 120 if geometric else 60))
         pm = list(np.geomspace(0.1, 2.0, 30)) if req.min_phase_margin_deg is not None else []
         bw = self._bandwidth_samples(req)
         nyquist = self.design.controller.control_period_s
@@ -825,6 +1042,15 @@ class CoDesignProblem:
                 growth = max(growth, v.upper / max(float(np.min(d.struts.damping_n_s_per_m)), 1e-300))
             elif v.name == "array_fundamental_hz":
                 growth = max(growth, (v.upper / self._base_fundamental()) ** 2)
+        # strut stiffness acts through levers up to the joint radius plus |r_db| + h: their squares
+        lever = lambda r, h: r + h + float(np.linalg.norm(d.bus.base_platform_offset_m))  # noqa: E731
+        bounds = {v.name.split(".", 1)[1]: v.upper for v in self.variables if v.name in GEOMETRY_VARIABLES}
+        if bounds:
+            s = d.struts
+            r0 = float(np.max(np.linalg.norm(np.vstack([s.upper_joints_m, s.lower_joints_m]), axis=1)))
+            r1 = max(bounds.get("upper_joint_radius_m", r0), bounds.get("lower_joint_radius_m", r0), r0)
+            h0 = s.joint_plane_separation_m
+            growth *= (lever(r1, max(bounds.get("joint_plane_separation_m", h0), h0)) / lever(r0, h0)) ** 2
         return growth
 
     def _build(self, ipopt_options):
@@ -837,8 +1063,11 @@ class CoDesignProblem:
         n_jit = len(jit) + self.spare if jit else 0
         n_pm = len(pm) + self.spare if pm else 0
         n_bw = len(bw) + self.spare if bw else 0
+        # with geometry variables the gain margin also gets absolute spare slots: a failure at an
+        # array mode stays where it is while the suspension scale of the relative slots moves
+        n_gmx = self.spare if any(v.name in GEOMETRY_VARIABLES for v in self.variables) else 0
         self._scenario_dim = self.uncertainty.dimension(d.struts.count) if self.uncertainty is not None else 0
-        self._scenario_start = n_iso + n_tq + n_gm + n_jit + n_pm + n_bw
+        self._scenario_start = n_iso + n_tq + n_gm + n_jit + n_pm + n_bw + n_gmx
         p = ca.MX.sym("p", self._scenario_start + self.scenario_slots * self._scenario_dim)
         self._slots = {"iso": (0, len(iso), n_iso, iso), "tq": (n_iso, len(tq_abs), n_tq, tq_abs),
                        "gm": (n_iso + n_tq, len(gm_abs), n_gm, gm_abs)}
@@ -847,14 +1076,18 @@ class CoDesignProblem:
             if freqs:
                 self._slots[kind] = (start, len(freqs), n_total, freqs)
             start += n_total
+        if n_gmx:
+            self._slots["gmx"] = (start, 0, n_gmx, [])
         self.n_p = self._scenario_start + self.scenario_slots * self._scenario_dim
         k, c, f0, zeta = self.physical(z, lib=ca)
         has_arrays = bool(len(parametric_structure(d).mode_ratio))
         ctrl = self.controller_values(z, lib=ca)
         ctrl_args = {"gains": {key: ctrl[key] for key in ("kp", "ki", "kd") if key in ctrl},
                      "derivative_filter_hz": ctrl.get("filter_hz"), "plant_norm_growth": self._plant_norm_growth()}
+        geometry = self.geometry_values(z, lib=ca)
         self._ctrl_args = ctrl_args
-        sym = SymbolicModel(d, k, c, f0 if has_arrays else 1.0, zeta if has_arrays else 0.0, **ctrl_args)
+        sym = SymbolicModel(d, k, c, f0 if has_arrays else 1.0, zeta if has_arrays else 0.0, geometry=geometry,
+                            **ctrl_args)
         self.symbolic = sym
         k_base = float(np.mean(d.struts.stiffness_n_per_m))
         k_mean = ca.sum1(k) / d.struts.count
@@ -871,6 +1104,10 @@ class CoDesignProblem:
 
         self._f0_base = float(f0) if not isinstance(f0, ca.MX) else self._base_fundamental()
         self._k_base = k_base
+        # the gain-margin samples that follow the suspension modes: sqrt(k / k_base), or with
+        # geometry variables, which move those modes as much as k does, the suspension scale
+        track = _suspension_scale(d, sym) if geometry else None
+        self._suspension_scale = None if track is None else ca.Function("suspension_scale", [z], [track])
 
         def requirement_blocks(sym_, f0_, k_mean_, epigraph, scenario=-1):
             """The smooth constraints of every requirement group for one model (the nominal one,
@@ -917,11 +1154,16 @@ class CoDesignProblem:
             out.append(b)
             # gain margin
             b = _Block("gain_margin", [], [], [], [], [])
-            scale_k = ca.sqrt(k_mean_ / k_base)
-            # spare slots are stored relative to sqrt(k / k_base), so they follow the suspension modes
+            scale_k = ca.sqrt(k_mean_ / k_base) if track is None else track
+            # spare slots are stored relative to scale_k, so they follow the suspension modes
             g_freqs = ([TWO_PI * p[n_iso + n_tq + s] for s in range(len(gm_abs))]
                        + [TWO_PI * p[n_iso + n_tq + s] * scale_k for s in range(len(gm_abs), n_gm)]
                        + [TWO_PI * r * scale_k for r in gm_rel])
+            g_slots = [n_iso + n_tq + s for s in range(n_gm)] + [-1] * len(gm_rel)
+            if n_gmx:
+                gmx_start = self._slots["gmx"][0]
+                g_freqs += [TWO_PI * p[gmx_start + s] for s in range(n_gmx)]
+                g_slots += [gmx_start + s for s in range(n_gmx)]
             if d.controller.control_period_s is not None:   # below the Nyquist frequency (see _sample_sets)
                 w_max = TWO_PI * 0.999 / (2.0 * d.controller.control_period_s)
                 g_freqs = [g_freqs[s] if s < len(gm_abs) else ca.fmin(g_freqs[s], w_max) for s in range(len(g_freqs))]
@@ -937,7 +1179,7 @@ class CoDesignProblem:
                         b.lower.append(-gm_level)
                     b.upper.append(math.inf)
                     b.labels.append(f"gain_margin_{axis}")
-                    b.slot.append(n_iso + n_tq + s if s < n_gm else -1)
+                    b.slot.append(g_slots[s])
             out.append(b)
             if jit:
                 out.append(self._jitter_block(sym_, p, self._slots["jit"]))
@@ -959,7 +1201,7 @@ class CoDesignProblem:
                                   bus_inertia_delta=delta,
                                   gains={key: ctrl_s[key] for key in ("kp", "ki", "kd") if key in ctrl_s},
                                   derivative_filter_hz=ctrl_s.get("filter_hz"),
-                                  plant_norm_growth=ctrl_args["plant_norm_growth"])
+                                  plant_norm_growth=ctrl_args["plant_norm_growth"], geometry=geometry)
             blocks += requirement_blocks(sym_s, f_s, ca.sum1(k_s) / d.struts.count, False,
                                          self._scenario_start + j * self._scenario_dim)
 
@@ -1092,7 +1334,7 @@ class CoDesignProblem:
         active = np.zeros(self.n_p, bool)
         for start, n_fixed, n_total, freqs in self._slots.values():
             p[start:start + n_fixed] = freqs
-            p[start + n_fixed:start + n_total] = freqs[0]
+            p[start + n_fixed:start + n_total] = freqs[0] if freqs else 1.0   # an inactive slot's placeholder
             active[start:start + n_fixed] = True
         for j, u in enumerate(self.scenarios[:self.scenario_slots]):
             start = self._scenario_start + j * self._scenario_dim
@@ -1122,7 +1364,9 @@ class CoDesignProblem:
     def _extra_start(self, z):
         if not self._extra:
             return np.zeros(0)
-        ev = evaluate(self.design_at(z))
+        _design, ev, _refused = self._exact(z)
+        if ev is None:   # a mechanism start: the epigraph variable starts at its bound
+            return np.array([self._epigraph_upper()])
         if self.objective_name == "min_isolation_peak":
             return np.array([ev.group_worst("isolation") * 1.5])
         gm = ev.group_worst("gain_margin")
@@ -1243,7 +1487,10 @@ class CoDesignProblem:
             for key in history:
                 history[key] += list(it.get(key, []))
             z = np.clip(x[:self._n_z], lo, hi)
-            ev = evaluate(self.design_at(z))
+            design, ev, refused = self._exact(z)
+            if ev is None:            # a mechanism geometry: no exact check, no exchange
+                message = refused
+                break
             if ev.feasible or rounds >= max_rounds:
                 break
             added = self._exchange(ev, p, active, z)
@@ -1251,9 +1498,8 @@ class CoDesignProblem:
                 break
             rounds += 1
         z = np.clip(x[:self._n_z], lo, hi)
-        if ev is None:
-            ev = evaluate(self.design_at(z))
-        design = self.design_at(z)
+        if ev is None and not message:
+            design, ev, message = self._exact(z)
         g_val = np.array(self.constraint_function(np.concatenate([z, x[self._n_z:]]), p)).ravel()
         lbg, ubg = self._bounds_for(active)
         groups = {r.name: r.group for r in requirement_set(self.req)}
@@ -1264,14 +1510,26 @@ class CoDesignProblem:
             if math.isfinite(a) or math.isfinite(b_):
                 smooth.append({"name": lab, "value": float(v), "lower": float(a), "upper": float(b_),
                                "slack": slack(float(v), float(a), float(b_))})
-        active_names = [r.name for r in ev.requirements if _is_active(r)]
         values = self.variable_values(z)
+        if ev is None:   # refused (a mechanism geometry): reported infeasible, without a design
+            return OptimizationResult(values, None, math.nan, False, success, status, [], [], smooth, iterations,
+                                      time.perf_counter() - t0, rounds, history, start, message, evaluations)
+        active_names = [r.name for r in ev.requirements if _is_active(r)]
         if not ev.feasible and not message:
             failing = [r.name for r in ev.requirements if not r.passed]
             message = "exact checks fail: " + ", ".join(failing)
         return OptimizationResult(values, design, self.exact_objective(ev, z), ev.feasible, success, status,
                                   ev.requirements, active_names, smooth, iterations,
                                   time.perf_counter() - t0, rounds, history, start, message, evaluations)
+
+    def _exact(self, z):
+        """(design, evaluation, "") at a scaled vector, or (None, None, why) when the design is
+        refused there (geometry variables can make the struts a mechanism)."""
+        try:
+            design = self.design_at(z)
+        except DesignError as exc:
+            return None, None, f"no exact check: the design at the solver's point is refused ({exc})"
+        return design, evaluate(design), ""
 
     def _exchange(self, ev, p, active, z, k_mean=None, f0=None):
         """Add the frequencies where exact checks fail to spare slots; True if any was added.
@@ -1282,7 +1540,8 @@ class CoDesignProblem:
         k, _c, f_z, _zeta = self.physical(np.asarray(z, float))
         k_mean = float(np.mean(k)) if k_mean is None else float(k_mean)
         f0 = float(np.ravel(f_z)[0]) if f0 is None else float(f0)
-        scale_k = math.sqrt(k_mean / self._k_base)
+        scale_k = (math.sqrt(k_mean / self._k_base) if self._suspension_scale is None
+                   else float(self._suspension_scale(np.asarray(z, float))))
         f_ratio = f0 / self._f0_base
 
         def put(kind, f_hz):
@@ -1303,6 +1562,8 @@ class CoDesignProblem:
                 put("tq", r.freq_hz / f_ratio)
             elif r.group == "gain_margin":
                 put("gm", r.freq_hz / scale_k)
+                if "gmx" in self._slots:
+                    put("gmx", r.freq_hz)
             elif r.group in ("jitter", "jitter_los") and "jit" in self._slots:
                 put("jit", r.freq_hz)   # the rotor speed (rev/s) of the exact worst case
             elif r.group == "phase_margin" and "pm" in self._slots:
@@ -1431,5 +1692,6 @@ class CoDesignProblem:
         if feasible:
             best = min(feasible, key=lambda r: sign * r.objective)
         else:
-            best = max(results, key=lambda r: min(q.slack for q in r.requirements if math.isfinite(q.slack)))
+            best = max(results, key=lambda r: min((q.slack for q in r.requirements if math.isfinite(q.slack)),
+                                                  default=-math.inf))
         return best, results

@@ -98,8 +98,12 @@ def run(study, out, quiet):
     write_csv(table, out / "optimum.csv")
     ev_base = evaluate(design)
     # without a feasible start, the least-violating one: the largest smallest slack
-    chosen = best or max(results, key=lambda r: min((q.slack for q in r.requirements if not math.isnan(q.slack)),
+    # (a start whose end point is refused, a mechanism geometry, has no design to compare)
+    checked = [r for r in results if r.design is not None] or results
+    chosen = best or max(checked, key=lambda r: min((q.slack for q in r.requirements if not math.isnan(q.slack)),
                                                     default=-math.inf))
+    if chosen.design is None:
+        raise ArithmeticError(f"every start ended at a design that is refused: {chosen.message}")
     ev_opt = evaluate(chosen.design)
     comparison = _requirement_rows(base_label(study), ev_base, ev_opt, "optimum" if best else "least_violating")
     write_csv(comparison, out / "requirements_comparison.csv")

@@ -11,7 +11,14 @@
     upper = 1e4
     per_axis = true                        # one gain per axis x, y, z (default: shared)
 
-A controller variable's name is its ``[controller]`` key, quoted in the table header.
+    [optimize.variables."struts.joint_plane_separation_m"]
+    lower = 0.25
+    upper = 0.5
+    scale = "linear"
+
+A controller variable's name is its ``[controller]`` key, a geometry variable's its ``[struts]``
+key (:data:`vipopt.optimize.GEOMETRY_VARIABLES`), quoted in the table header. The hexapod
+parameters as variables need a design that gives its joints by them.
 """
 
 from __future__ import annotations
@@ -21,7 +28,7 @@ import math
 import numpy as np
 
 from ..errors import DesignError
-from ..optimize import CONTROLLER_VARIABLES, OBJECTIVES, VARIABLES, DesignVariable
+from ..optimize import CONTROLLER_VARIABLES, OBJECTIVES, VARIABLES, DesignVariable, check_geometry_variables
 from ..parameters import validate_value
 
 __all__ = ["variables_from_table", "check_codesign_design", "parse_codesign_options"]
@@ -83,6 +90,7 @@ def check_codesign_design(design, variables, source, section):
                               f"found {sorted(set(zetas.tolist()))}", source, f"[{section}]")
     elif any(v.name.startswith("array_") for v in variables):
         raise DesignError("the design has no arrays to vary", source, f"[{section}.variables]")
+    check_geometry_variables(design, variables, source, f"[{section}.variables.{{name}}]")
     for v in variables:
         for bound in ("lower", "upper"):
             validate_value(design, v.name, getattr(v, bound), source, f"[{section}.variables.{v.name}] {bound}")
