@@ -50,6 +50,15 @@ def test_optimize_study_writes_optimum_convergence_and_summary(tmp_path):
     ('[optimize]\nobjective = "min_array_fundamental"\n[optimize.variables.strut_stiffness_n_per_m]\nlower = 1e4\nupper = 1e6\n',
      "needs the variable array_fundamental_hz"),
     ('[optimize]\nstarts = 2\n', "expected at least one table"),
+    ('[optimize]\ncompare_fixed_variables = ["strut_damping_n_s_per_m"]\n'
+     '[optimize.variables.strut_stiffness_n_per_m]\nlower = 1e4\nupper = 1e6\n',
+     "[optimize] compare_fixed_variables: expected names of this study's variables"),
+    ('[optimize]\ncompare_fixed_variables = ["strut_stiffness_n_per_m"]\n'
+     '[optimize.variables.strut_stiffness_n_per_m]\nlower = 1e4\nupper = 1e6\n',
+     "expected to fix some variables but not all of them"),
+    ('[optimize]\n[optimize.variables."struts.upper_joint_radius_m"]\nlower = 0.4\nupper = 0.6\nscale = "linear"\n',
+     "[optimize.variables.struts.upper_joint_radius_m]: a geometry variable needs the joints given by the hexapod "
+     "parameters"),
 ])
 def test_bad_optimize_study_is_one_line_exit_2(tmp_path, body, fragment):
     p = _study(tmp_path, body)
@@ -74,3 +83,20 @@ def test_an_infeasible_codesign_writes_the_least_violating_design_under_its_own_
     cmp_ = pd.read_csv(out / "requirements_comparison.csv")
     assert "least_violating_slack" in cmp_ and not cmp_.least_violating_passed.all()
     assert "least_violating_design.toml" in (out / "summary.md").read_text()
+
+
+def test_compare_fixed_variables_solves_again_with_them_held(tmp_path):
+    body = ('[optimize]\nobjective = "min_array_damping"\nstarts = 1\n'
+            'compare_fixed_variables = ["strut_damping_n_s_per_m"]\n\n'
+            "[optimize.variables.array_damping_ratio]\nlower = 0.001\nupper = 0.05\n\n"
+            "[optimize.variables.strut_damping_n_s_per_m]\nlower = 200.0\nupper = 2000.0\n")
+    assert main(["run", str(_study(tmp_path, body)), "--results-dir", str(tmp_path / "r"), "--quiet"]) == 0
+    out = tmp_path / "r" / "opt"
+    free, fixed = pd.read_csv(out / "optimum.csv"), pd.read_csv(out / "optimum_fixed_variables.csv")
+    assert "strut_damping_n_s_per_m" not in fixed.columns and bool(fixed.feasible.iloc[0])
+    # freeing a variable cannot make the optimum worse (both from the same start)
+    assert free.objective.iloc[0] <= fixed.objective.iloc[0] * (1 + 1e-6)
+    run = json.loads((out / "run.json").read_text())
+    assert run["fixed_variables"] == ["strut_damping_n_s_per_m"]
+    assert run["fixed_variables_objective"] == pytest.approx(fixed.objective.iloc[0])
+    assert "held at the base design's values" in (out / "summary.md").read_text()

@@ -21,6 +21,7 @@ import numpy as np
 import pandas as pd
 
 from ..design_io import design_to_toml
+from ..errors import DesignError
 from ..optimize import HESSIANS, OBJECTIVES, CoDesignProblem, ipopt_hessian_options
 from ..plots import new_figure
 from ..requirements import evaluate
@@ -48,10 +49,31 @@ OPTIONS = (
               'controller co-design).'),
     Field("spare_slots", "int", 6, "nonnegative", maximum=MAX_SPARE_SLOTS,
           doc='Spare constraint slots the exchange method fills with new binding frequencies.'),
+    Field("compare_fixed_variables", "strings", [],
+          doc='Also solve with these variables held at the base design\'s values (for example the '
+              'geometry: what co-designing it buys), from the same starts.'),
     Field("variables", "table", None,
           doc='Design variables, [optimize.variables.<name>] with lower, upper, scale, per_strut (required).'),
 )
-parse = parse_codesign_options
+
+
+def parse(options, design, source, section):
+    """The options with the variables parsed; ``compare_fixed_variables`` must name some of them."""
+    o = parse_codesign_options(options, design, source, section)
+    names = [v.name for v in o["variables"]]
+    fixed = o["compare_fixed_variables"]
+    for name in fixed:
+        if name not in names:
+            raise DesignError(f"expected names of this study's variables ({', '.join(names)}), found {name!r}",
+                              source, f"[{section}] compare_fixed_variables")
+    if fixed and len(set(fixed)) == len(names):
+        raise DesignError(f"expected to fix some variables but not all of them, found {fixed!r}", source,
+                          f"[{section}] compare_fixed_variables")
+    need = OBJECTIVES[o["objective"]].quantity
+    if need in fixed:
+        raise DesignError(f"expected variables other than the objective's {need}, found {fixed!r}", source,
+                          f"[{section}] compare_fixed_variables")
+    return o
 
 
 def _requirement_rows(base_label, ev_base, ev_opt, opt_label="optimum"):
@@ -71,11 +93,10 @@ def base_label(study):
     return study.design_path.stem
 
 
-def run(study, out, quiet):
-    o = study.options
-    design = study.design
-    problem = CoDesignProblem(design, o["variables"], o["objective"], gain_margin_band_min_hz=o["gain_margin_band_min_hz"], spare_slots=o["spare_slots"],
-                              ipopt_options=ipopt_hessian_options(o["hessian"]))
+def _solve_starts(design, variables, o, quiet):
+    """The problem and its result from every start (the design itself, then seeded random points)."""
+    problem = CoDesignProblem(design, variables, o["objective"], gain_margin_band_min_hz=o["gain_margin_band_min_hz"],
+                              spare_slots=o["spare_slots"], ipopt_options=ipopt_hessian_options(o["hessian"]))
     lo, hi = problem.bounds()
     rng = np.random.default_rng(o["seed"])
     starts = [problem.scaled_start()] + [lo + rng.uniform(0.1, 0.9, len(lo)) * (hi - lo) for _ in range(o["starts"] - 1)]
@@ -86,7 +107,10 @@ def run(study, out, quiet):
     sign = -1.0 if OBJECTIVES[o["objective"]].sense == "max" else 1.0
     feasible = [r for r in results if r.feasible]
     best = min(feasible, key=lambda r: sign * r.objective) if feasible else None
+    return problem, results, best
 
+
+def _result_table(results, best):
     frames = []
     for r in results:
         f = r.frame()
@@ -94,7 +118,20 @@ def run(study, out, quiet):
         f.insert(0, "start", r.start)
         f["active_requirements"] = ";".join(r.active)
         frames.append(f)
-    table = pd.concat(frames, ignore_index=True)
+    return pd.concat(frames, ignore_index=True)
+
+
+def run(study, out, quiet):
+    o = study.options
+    design = study.design
+    problem, results, best = _solve_starts(design, o["variables"], o, quiet)
+    held = None   # the same problem with compare_fixed_variables held: (problem, results, best)
+    if o["compare_fixed_variables"]:
+        kept = [v for v in o["variables"] if v.name not in o["compare_fixed_variables"]]
+        held = _solve_starts(design, kept, o, quiet)
+        write_csv(_result_table(held[1], held[2]), out / "optimum_fixed_variables.csv")
+
+    table = _result_table(results, best)
     write_csv(table, out / "optimum.csv")
     ev_base = evaluate(design)
     # without a feasible start, the least-violating one: the largest smallest slack
@@ -122,7 +159,8 @@ def run(study, out, quiet):
                                     "dual_infeasibility"])
     write_csv(history, out / "convergence.csv")
     plot_convergence(history, {"study": study.name, "objective": o["objective"]}, out)
-    (out / "summary.md").write_text(_summary(study, problem, results, best, comparison, design_file, ev_base, ev_opt))
+    (out / "summary.md").write_text(_summary(study, problem, results, best, comparison, design_file, ev_base, ev_opt,
+                                             held))
     if best is not None:
         text = f"optimum feasible, active: {', '.join(best.active) or 'none'}"
     else:
@@ -132,12 +170,19 @@ def run(study, out, quiet):
         fixed = [d.split(" = ")[0] for d in ev_opt.diagnoses if "set at 0 Hz" in d]
         if fixed:
             text += f"; {', '.join(fixed)} set at 0 Hz by the masses and inertias, which no variable moves"
-    return {"verdict": verdict(text, best is not None),
-            "solver": {"build_time_s": problem.build_time_s,
-                       "starts": [{"start": r.start, "status": r.status, "success": r.success, "feasible": r.feasible,
-                                   "iterations": r.iterations, "exchange_rounds": r.exchange_rounds,
-                                   "wall_time_s": r.wall_time_s} for r in results]},
+    def solver_info(problem_, results_):
+        return {"build_time_s": problem_.build_time_s,
+                "starts": [{"start": r.start, "status": r.status, "success": r.success, "feasible": r.feasible,
+                            "iterations": r.iterations, "exchange_rounds": r.exchange_rounds,
+                            "wall_time_s": r.wall_time_s} for r in results_]}
+
+    info = {"verdict": verdict(text, best is not None), "solver": solver_info(problem, results),
             "feasible_optimum_found": best is not None, "study": study.name, "objective": o["objective"]}
+    if held is not None:
+        info["fixed_variables"] = list(o["compare_fixed_variables"])
+        info["fixed_variables_solver"] = solver_info(held[0], held[1])
+        info["fixed_variables_objective"] = None if held[2] is None else float(held[2].objective)
+    return info
 
 
 def plot_convergence(history, meta, out):
@@ -162,7 +207,33 @@ def replot(out, run_info):
     return plot_convergence(pd.read_csv(out / "convergence.csv"), run_info, out)
 
 
-def _summary(study, problem, results, best, comparison, design_file, ev_base, ev_opt):
+def _fixed_summary(o, best, fixed):
+    """The section comparing the optimum with the co-design that holds some variables fixed."""
+    problem, results, fixed_best = fixed
+    names = ", ".join(f"`{n}`" for n in o["compare_fixed_variables"])
+    lines = [f"## With {names} held at the base design's values", "",
+             f"The same problem without those variables (`optimum_fixed_variables.csv`; IPOPT built in "
+             f"{problem.build_time_s:.2f} s):", "",
+             "| start | status | exact feasible | objective | iterations | exchange rounds | wall time (s) |",
+             "|---|---|---|---|---|---|---|"]
+    for r in results:
+        lines.append(f"| {r.start}{' (best)' if r is fixed_best else ''} | {r.status} | {r.feasible} | "
+                     f"{r.objective:.6g} | {r.iterations} | {r.exchange_rounds} | {r.wall_time_s:.1f} |")
+    lines.append("")
+    if fixed_best is None:
+        lines += ["No start of the fixed-variable problem passes the exact checks.", ""]
+        return lines
+    lines += ["Its optimum: " + ", ".join(f"{k} = {np.round(v, 6) if np.ndim(v) else f'{v:.6g}'}"
+                                          for k, v in fixed_best.values.items())
+              + f"; active requirements (exact): {', '.join(fixed_best.active) or 'none'}.", ""]
+    if best is not None and fixed_best.objective != 0:
+        change = 100.0 * (best.objective - fixed_best.objective) / abs(fixed_best.objective)
+        lines += [f"Objective {best.objective:.6g} with them free against {fixed_best.objective:.6g} with them "
+                  f"fixed ({change:+.1f} %).", ""]
+    return lines
+
+
+def _summary(study, problem, results, best, comparison, design_file, ev_base, ev_opt, fixed=None):
     o = study.options
     lines = [f"# Co-design: {study.name}", "",
              f"Objective: `{o['objective']}` ({OBJECTIVES[o['objective']].description}). Variables:", ""]
@@ -197,6 +268,8 @@ def _summary(study, problem, results, best, comparison, design_file, ev_base, ev
               "optimum is re-verified with the exact checks (Hamiltonian band peaks, exact margins, closed-loop "
               "eigenvalues" + ("; the jitter's worst case over the speed range by branch and bound, with its proven "
                                "bound" if study.design.requirements.max_jitter_rad_s is not None else "") + ").", ""]
+    if fixed is not None:
+        lines += _fixed_summary(o, best, fixed)
     notes = [(study.design_path.name, d) for d in ev_base.diagnoses] + [(f"the {opt.replace('_', '-')} design", d)
                                                                         for d in ev_opt.diagnoses]
     lines += ["## Notes", "", *[f"- {who}: {d}." for who, d in notes], ""] if notes else []
