@@ -70,7 +70,7 @@ def _shrink(study):
 # default suite runs pareto_isolation_gain_margin (with NSGA-II), the others are slow
 _SLOW_STUDIES = ("attitude_loop", "codesign_jitter", "robust_codesign", "codesign_control_structure",
                  "pareto_bandwidth_isolation", "table1_controller", "pareto_array_frequency_damping",
-                 "pareto_stiffness_isolation")
+                 "pareto_stiffness_isolation", "codesign_geometry")
 
 
 @pytest.mark.parametrize("path", [pytest.param(p, marks=pytest.mark.slow) if p.stem in _SLOW_STUDIES else p
