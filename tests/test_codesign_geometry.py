@@ -162,6 +162,7 @@ def test_the_geometry_variables_are_the_sweep_keys():
     assert set(GEOMETRY_VARIABLES) <= set(parameter_names())
 
 
+@pytest.mark.slow   # about 9 s, the solver's build
 def test_a_mechanism_point_is_an_infeasible_result_not_a_crash():
     # alpha_u + alpha_l = 60 deg with equal radii: all six struts vertical (docs/model.md)
     variables = [DesignVariable("struts.upper_joint_half_spacing_deg", 0.0, 60.0, "linear"),
@@ -194,3 +195,29 @@ def test_codesign_with_the_geometry_free_beats_the_cubic_start():
     ev = evaluate(result.design)
     assert ev.feasible and ev.group_worst("isolation") == pytest.approx(result.objective, rel=1e-12)
     assert result.objective <= evaluate(cubic).group_worst("isolation")
+
+
+def test_symbolic_geometry_with_a_bus_inertia_change_equals_the_numeric_path():
+    # an uncertainty scenario's model: the bus inertia changes as well as h and the radii (both
+    # enter the M-orthogonal projection of the flexible basis)
+    base = _parametric()
+    names = ("upper_joint_radius_m", "lower_joint_radius_m", "joint_plane_separation_m")
+    k, c = ca.MX.sym("k", 6), ca.MX.sym("c", 6)
+    geo = {n: ca.MX.sym(n) for n in names}
+    delta = ca.MX.sym("delta", 3, 3)
+    sym = SymbolicModel(base, k, c, float(base.arrays[0].frequencies_hz[0]), float(base.arrays[0].damping_ratio[0]),
+                        bus_inertia_delta=delta, geometry=geo)
+    d_inertia = np.array([[80.0, 5.0, 0.0], [5.0, -60.0, 2.0], [0.0, 2.0, 40.0]])
+    d = _with_geometry(base, {n: GEOMETRY[n] for n in names})
+    d = d.replace(bus=dataclasses.replace(d.bus, inertia_kg_m2=d.bus.inertia_kg_m2 + d_inertia))
+    inputs = [k, c, delta] + [geo[n] for n in names]
+    args = [d.struts.stiffness_n_per_m, d.struts.damping_n_s_per_m, d_inertia] + [GEOMETRY[n] for n in names]
+    model, loop = build_model(d), AttitudeLoop(d)
+    for f, G_num in zip(FREQ_HZ, frequency_response(model, FREQ_HZ)):
+        w = 2 * np.pi * f
+        Gr, Gi = ca.Function("G", inputs, list(sym.transmissibility(w)))(*args)
+        assert_allclose(np.array(Gr) + 1j * np.array(Gi), G_num, rtol=0, atol=1e-9 * np.abs(G_num).max())
+        for axis in "xyz":
+            Lr, Li = ca.Function("L", inputs, list(sym.loop(w, axis)))(*args)
+            L_num = loop.loop_response([w], axis)[0]
+            assert abs(float(Lr) + 1j * float(Li) - L_num) <= 1e-9 * abs(L_num)
