@@ -336,3 +336,40 @@ def test_time_simulation_steady_state_matches_the_frequency_domain():
     fit = np.linalg.lstsq(np.column_stack([e, e.conj(), np.ones_like(t), t]), y.astype(complex), rcond=None)[0]
     assert np.abs(2 * fit[0] - phasors[0]).max() <= 2e-3 * np.abs(phasors[0]).max()
     assert np.abs(phasors_two[0] - phasors[0]).max() >= 0.1 * np.abs(phasors[0]).max()
+
+
+@pytest.mark.parametrize("period", [None, 0.01])
+def test_symbolic_geometry_with_three_parameter_struts_equals_numeric(period):
+    """Geometry variables and three-parameter struts together: the relaxing struts' elongation
+    rows and wrench directions follow the symbolic geometry (transmissibility and loop equal the
+    numeric path at a non-cubic geometry, continuous and sampled)."""
+    from vipopt.design import Struts
+
+    names = ("upper_joint_radius_m", "lower_joint_radius_m", "upper_joint_half_spacing_deg",
+             "lower_joint_half_spacing_deg", "joint_plane_separation_m")
+    values = (0.42, 0.61, 7.0, 13.0, 0.41)
+    d0 = paper_design()
+    base = d0.replace(struts=Struts(upper_joint_radius_m=0.5, lower_joint_radius_m=0.5, model="three_parameter",
+                                    series_stiffness_n_per_m=MIXED),
+                      controller=dataclasses.replace(d0.controller, control_period_s=period))
+    geo = {n: ca.MX.sym(n) for n in names}
+    ks = ca.MX.sym("ks", 6)
+    sym = SymbolicModel(base, ca.DM(base.struts.stiffness_n_per_m), ca.DM(base.struts.damping_n_s_per_m),
+                        float(base.arrays[0].frequencies_hz[0]), float(base.arrays[0].damping_ratio[0]),
+                        geometry=geo, series_stiffness=ks)
+    d = base.replace(struts=dataclasses.replace(base.struts, **dict(zip(names, values)))).with_struts(
+        series_stiffness_n_per_m=[2e5, 3e5, 4e5, 5e5, 2.5e5, math.inf])
+    inputs, args = [geo[n] for n in names] + [ks], list(values) + [np.where(np.isinf(d.struts.series_stiffness_n_per_m),
+                                                                             1.0, d.struts.series_stiffness_n_per_m)]
+    model = build_model(d)
+    loop = AttitudeLoop(d, model)
+    for f in (0.3, 7.3, 150.0):
+        w = 2 * np.pi * f
+        Gr, Gi = ca.Function("G", inputs, list(sym.transmissibility(w)))(*args)
+        Gn = frequency_response(model, [f])[0]
+        assert np.abs(np.array(Gr) + 1j * np.array(Gi) - Gn).max() <= 1e-9 * np.abs(Gn).max()
+        if period is not None and f > 0.5 / period:
+            continue
+        Lr, Li = ca.Function("L", inputs, list(sym.loop(w, "y")))(*args)
+        L = loop.loop_response([w], "y")[0]
+        assert abs(float(Lr) + 1j * float(Li) - L) <= 1e-9 * abs(L)
