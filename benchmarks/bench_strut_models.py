@@ -9,7 +9,8 @@ same N designs around the paper's (strut stiffness and damping, array fundamenta
 in this process, one BLAS thread, the variants alternated round by round and the fastest of R
 rounds kept. The figure is each variant's time per design over the two-parameter one. A
 three-parameter strut adds one state per strut (30 -> 36 flexible states, 36 -> 42 in the
-closed loop with the PID), so the eigen-decompositions grow by about (42/36)^3 = 1.6.
+closed loop with the PID) to every eigen-decomposition; what that costs against the rest of the
+evaluation (grids, refinements), and against the single path, is what this measures.
 """
 
 import os

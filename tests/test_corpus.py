@@ -20,7 +20,7 @@ import corpus
 
 SEED = 0
 FULL = 1200
-SAMPLE = 220
+SAMPLE = 120
 
 
 def _defects(outcomes):

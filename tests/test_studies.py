@@ -299,6 +299,7 @@ def test_nondominated_keeps_points_that_differ_by_rounding():
     assert nondominated(F).tolist() == [True, True, False]
 
 
+@pytest.mark.slow   # 30 s: IPOPT runs to its iteration limit on the two infeasible levels
 def test_infeasible_pareto_levels_with_nsga2_are_a_recorded_result(tmp_path):
     pytest.importorskip("pymoo")
     p = _sweep_study(tmp_path, 'kind = "pareto"\n[pareto]\nobjective = "min_isolation_peak"\n'
