@@ -10,6 +10,7 @@ References: Eqs. 9-14 of the seed paper; docs/model.md, "Hexapod parameters" and
 import dataclasses
 import math
 import re
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -221,3 +222,32 @@ def test_symbolic_geometry_with_a_bus_inertia_change_equals_the_numeric_path():
             Lr, Li = ca.Function("L", inputs, list(sym.loop(w, axis)))(*args)
             L_num = loop.loop_response([w], axis)[0]
             assert abs(float(Lr) + 1j * float(Li) - L_num) <= 1e-9 * abs(L_num)
+
+
+@pytest.mark.slow
+def test_pareto_front_with_the_joint_plane_separation_free(tmp_path):
+    """The pareto kind with a geometry variable: every level is exactly feasible, and the
+    verified designs carry the optimised separation (h within its bounds, the joints those of
+    the hexapod parameters)."""
+    import pandas as pd
+
+    from vipopt.cli import main
+    from vipopt.design_io import load_design
+
+    root = Path(__file__).resolve().parents[1]
+    (tmp_path / "d.toml").write_text((root / "studies" / "paper_design_parametric.toml").read_text())
+    (tmp_path / "p.toml").write_text(
+        '[study]\nkind = "pareto"\ndesign = "d.toml"\n[pareto]\nobjective = "min_isolation_peak"\n'
+        'epsilon = "min_gain_margin_db"\nepsilon_values = [6.0, 8.0]\nstarts = 1\n'
+        '[pareto.variables.strut_stiffness_n_per_m]\nlower = 2e4\nupper = 1e6\n'
+        '[pareto.variables.strut_damping_n_s_per_m]\nlower = 50.0\nupper = 5e3\n'
+        '[pareto.variables.array_damping_ratio]\nlower = 1e-3\nupper = 0.05\n'
+        '[pareto.variables."struts.joint_plane_separation_m"]\nlower = 0.3\nupper = 0.45\n')
+    assert main(["run", str(tmp_path / "p.toml"), "--results-dir", str(tmp_path / "r"), "--quiet"]) == 0
+    table = pd.read_csv(tmp_path / "r" / "p" / "pareto.csv")
+    assert table["feasible"].all()
+    for i, h in enumerate(table["struts.joint_plane_separation_m"]):
+        d = load_design(tmp_path / "r" / "p" / "designs" / f"level_{i:02d}.toml")
+        assert d.struts.parametric and d.struts.joint_plane_separation_m == pytest.approx(h, rel=1e-9)
+        assert 0.3 <= h <= 0.45
+        assert evaluate(d).feasible
