@@ -1,0 +1,324 @@
+"""What the three evaluation paths cost against the size of the array model (issue 16, item 3).
+
+Run:  python benchmarks/bench_model_size.py [--cap S] [--designs N] [--repeat R] [--out results/benchmarks]
+
+Model sizes: the paper's design with its three arrays carrying m = 3, 6, 12, 24, 30 modes each,
+and with one array (the first) carrying 50, 100, 200 modes. Each array is replaced by
+``dataclasses.replace(a, frequencies_hz=f, damping_ratio=np.full(m, zeta0), mode_kinds=None)``:
+a :class:`vipopt.design.SolarArray` does not derive its frequencies (it takes them as given and
+derives only the mode shapes, P_f and H_f, from the uniform cantilever, with the default kinds
+bending, torsion, bending, ...), and the cantilever's own frequencies (bending ~ beta_n^2,
+torsion ~ 2n - 1) pass the design's 1000 Hz limit only up to about 30 modes, so the paper's
+[1.02, 4.86, 6.35] Hz are extended geometrically from the third mode on (ratio 1.12 for up to
+30 modes, top mode 135 Hz; 1.025 for 50 to 200 modes, top mode 820 Hz).
+
+For each size, in this process's forked children (one BLAS thread), sizes in order of states:
+
+1. the single-design path, ``vipopt.requirements.evaluate(design)`` (s; fastest of R calls while
+   a call takes under 5 s, one call above);
+2. the batched path, ``vipopt.batch.evaluate_batch(design, inputs)`` over N designs around the
+   base (strut stiffness and damping, array fundamental and damping, as bench_strut_models.py
+   builds them), after a 4-design warm-up (ms per design, fastest of R rounds);
+3. IPOPT: ``CoDesignProblem(design, [k, c, array damping ratio]).solve()``, the constructor's
+   wall time and its ``build_time_s``, the solve's wall time, iterations and time per iteration.
+
+Every measurement runs in a child with a wall-clock cap: a child over the cap is killed and the
+measurement, and that path at every larger size, is recorded as "not measured (over S s)". A
+crash in vipopt is recorded with its message.
+"""
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("MKL_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import dataclasses  # noqa: E402
+import json  # noqa: E402
+import math  # noqa: E402
+import multiprocessing as mp  # noqa: E402
+import platform  # noqa: E402
+import time  # noqa: E402
+import traceback  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+SIZES = [(3, 3), (3, 6), (3, 12), (3, 24), (3, 30), (1, 50), (1, 100), (1, 200)]
+PATHS = ("single", "batched", "ipopt")
+GOALS = [  # (path, arrays, modes, seconds, label)
+    ("batched", 3, 30, 1 / 300, "batched >= 300 designs/s at 3 x 30"),
+    ("single", 3, 30, 5.0, "`vipopt check` < 5 s at 3 x 30"),
+    ("single", 1, 200, 20.0, "`vipopt check` < 20 s at 1 x 200"),
+]
+
+
+def frequencies(m):
+    base = np.array([1.02, 4.86, 6.35])
+    if m <= 3:
+        return base[:m].copy()
+    ratio = 1.12 if m <= 30 else 1.025
+    return np.concatenate([base, 6.35 * ratio ** np.arange(1, m - 2)])
+
+
+def sized_design(arrays, m):
+    from vipopt.design import paper_design
+
+    d = paper_design()
+    zeta0 = float(np.asarray(d.arrays[0].damping_ratio)[0])
+    f = frequencies(m)
+    new = [dataclasses.replace(a, frequencies_hz=f, damping_ratio=np.full(m, zeta0), mode_kinds=None)
+           for a in d.arrays[:arrays]]
+    return d.replace(arrays=tuple(new)), f
+
+
+def flexible_states(arrays, m):
+    """2 x (array modes + the isolator's 6 deflection DOF), as bench_strut_models counts (30 for the paper)."""
+    return 2 * (arrays * m + 6)
+
+
+def _inputs(n, seed):
+    from vipopt.batch import BatchInputs
+
+    rng = np.random.default_rng(seed)
+    k = np.repeat(10 ** rng.uniform(4.9, 5.5, (n, 1)), 6, axis=1)
+    c = np.repeat(10 ** rng.uniform(2.6, 3.3, (n, 1)), 6, axis=1)
+    return BatchInputs(k, c, rng.uniform(0.8, 1.5, n), 10 ** rng.uniform(-2.5, -1.5, n))
+
+
+def _measure(path, arrays, m, args):
+    design, _ = sized_design(arrays, m)
+    if path == "single":
+        from vipopt.requirements import evaluate
+
+        best, calls = math.inf, 0
+        for _ in range(max(args.repeat, 1)):
+            t0 = time.perf_counter()
+            evaluate(design)
+            best = min(best, time.perf_counter() - t0)
+            calls += 1
+            if best > 5.0:
+                break
+        return {"seconds": best, "calls": calls}
+    if path == "batched":
+        from vipopt.batch import evaluate_batch
+
+        evaluate_batch(design, _inputs(4, 1))
+        inputs = _inputs(args.designs, args.seed)
+        best, feasible = math.inf, 0
+        for _ in range(max(args.repeat, 1)):
+            t0 = time.perf_counter()
+            res = evaluate_batch(design, inputs)
+            best = min(best, time.perf_counter() - t0)
+            feasible = int(np.asarray(res.feasible).sum())
+        return {"seconds": best, "ms_per_design": 1e3 * best / args.designs, "designs": args.designs,
+                "feasible_designs": feasible}
+    from vipopt.optimize import CoDesignProblem, DesignVariable
+
+    t0 = time.perf_counter()
+    problem = CoDesignProblem(design, [DesignVariable("strut_stiffness_n_per_m", 2e4, 1e6),
+                                       DesignVariable("strut_damping_n_s_per_m", 50, 5e3),
+                                       DesignVariable("array_damping_ratio", 1e-3, 0.05)])
+    constructor = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    res = problem.solve()
+    solve = time.perf_counter() - t0
+    it = int(res.iterations)
+    return {"build_time_s": float(problem.build_time_s), "constructor_s": constructor, "solve_s": solve,
+            "iterations": it, "s_per_iteration": solve / it if it else None, "success": bool(res.success),
+            "objective": float(res.objective) if getattr(res, "objective", None) is not None else None}
+
+
+def _child(conn, path, arrays, m, args):
+    try:
+        conn.send(("ok", _measure(path, arrays, m, args)))
+    except Exception as exc:  # a crash in vipopt is recorded, not raised
+        conn.send(("error", f"{type(exc).__name__}: {exc}", traceback.format_exc(limit=3)))
+    conn.close()
+
+
+def run_capped(path, arrays, m, args):
+    ctx = mp.get_context("fork")
+    recv, send = ctx.Pipe(duplex=False)
+    proc = ctx.Process(target=_child, args=(send, path, arrays, m, args))
+    t0 = time.perf_counter()
+    proc.start()
+    send.close()
+    ready = recv.poll(args.cap)
+    wall = time.perf_counter() - t0
+    if not ready:
+        proc.kill()                        # only the child this function started
+        proc.join()
+        return {"status": "over_cap", "wall_s": wall}
+    try:
+        msg = recv.recv()
+    except EOFError:
+        msg = ("error", f"child died (exit code {proc.exitcode})", "")
+    proc.join()
+    if msg[0] == "ok":
+        return {"status": "ok", "wall_s": wall, **msg[1]}
+    return {"status": "error", "wall_s": wall, "error": msg[1], "traceback": msg[2]}
+
+
+def slope(xs, ys):
+    pts = [(x, y) for x, y in zip(xs, ys) if y is not None and y > 0]
+    if len(pts) < 2:
+        return None
+    x, y = np.log(np.array(pts, float)).T
+    return float(np.polyfit(x, y, 1)[0])
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--cap", type=float, default=240.0, help="wall-clock cap per measurement, s (default 240)")
+    parser.add_argument("--designs", type=int, default=32, help="designs on the batched path (default 32)")
+    parser.add_argument("--repeat", type=int, default=3, help="rounds, fastest kept (default 3)")
+    parser.add_argument("--out", default="results/benchmarks")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--paths", default=",".join(PATHS))
+    parser.add_argument("--sizes", default="", help="e.g. 3x3,1x50 (default all)")
+    args = parser.parse_args(argv)
+
+    import vipopt.batch  # noqa: F401  (imported once here, inherited by the forked children)
+    import vipopt.optimize  # noqa: F401
+    import vipopt.requirements  # noqa: F401
+
+    paths = [p for p in args.paths.split(",") if p]
+    chosen = SIZES if not args.sizes else [tuple(int(v) for v in t.split("x")) for t in args.sizes.split(",")]
+    sizes = sorted(chosen, key=lambda s: flexible_states(*s))
+    load_before = os.getloadavg()
+    t_start = time.perf_counter()
+    rows, over = [], {p: None for p in paths}
+    for arrays, m in sizes:
+        _, f = sized_design(arrays, m)
+        row = {"model": f"{arrays} x {m}", "arrays": arrays, "modes_per_array": m, "modes": arrays * m,
+               "flexible_states": flexible_states(arrays, m), "top_frequency_hz": float(f[-1])}
+        for p in paths:
+            if over[p] is not None:
+                row[p] = {"status": "skipped", "reason": f"over the cap at {over[p]}"}
+            else:
+                row[p] = run_capped(p, arrays, m, args)
+                if row[p]["status"] == "over_cap":
+                    over[p] = row["model"]
+            print(f"{row['model']:>8} {p:>8}: {json.dumps({k: v for k, v in row[p].items() if k != 'traceback'})}",
+                  flush=True)
+        rows.append(row)
+    total = time.perf_counter() - t_start
+    load_after = os.getloadavg()
+
+    def val(row, p, key):
+        r = row.get(p, {})
+        return r.get(key) if r.get("status") == "ok" else None
+
+    states = [r["flexible_states"] for r in rows]
+    series = {
+        "single path (s per design)": [val(r, "single", "seconds") for r in rows],
+        "batched path (s per design)": [None if val(r, "batched", "ms_per_design") is None
+                                        else 1e-3 * val(r, "batched", "ms_per_design") for r in rows],
+        "IPOPT constructor (s)": [val(r, "ipopt", "constructor_s") for r in rows],
+        "IPOPT solve (s)": [val(r, "ipopt", "solve_s") for r in rows],
+        "IPOPT s per iteration": [val(r, "ipopt", "s_per_iteration") for r in rows],
+    }
+    slopes = {k: slope(states, v) for k, v in series.items()}
+    top = {k: slope(states[-4:], v[-4:]) for k, v in series.items()}
+    report = {"machine": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version(),
+              "numpy": np.__version__, "load_average_before": load_before, "load_average_after": load_after,
+              "cap_s": args.cap, "designs": args.designs, "repeat": args.repeat, "total_wall_s": total,
+              "frequencies": "given (SolarArray does not derive them): the paper's [1.02, 4.86, 6.35] Hz extended "
+                             "geometrically from the third mode, ratio 1.12 up to 30 modes, 1.025 above; mode "
+                             "kinds the default (bending, torsion alternating), shapes from the uniform cantilever",
+              "rows": rows, "loglog_slopes_all_sizes": slopes, "loglog_slopes_largest_4_sizes": top}
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "bench_model_size.json").write_text(json.dumps(report, indent=2) + "\n")
+
+    def cell(row, p, key, fmt):
+        r = row.get(p, {})
+        if r.get("status") == "ok":
+            v = r.get(key)
+            return "-" if v is None else fmt.format(v)
+        if r.get("status") == "over_cap":
+            return f"not measured (over {args.cap:.0f} s)"
+        if r.get("status") == "skipped":
+            return f"not measured (over {args.cap:.0f} s at {over[p]})"
+        if r.get("status") == "error":
+            return f"crashed: {r['error'][:80]}"
+        return "-"
+
+    lines = ["# Benchmark: cost against the array model's size", "",
+             f"Machine: {report['machine']}, {report['cpus']} CPUs, Python {report['python']}, numpy "
+             f"{report['numpy']}, one BLAS thread; load average (1, 5, 15 min) "
+             f"{', '.join(f'{x:.2f}' for x in load_before)} before and {', '.join(f'{x:.2f}' for x in load_after)} "
+             f"after. Command: `python benchmarks/bench_model_size.py` (cap {args.cap:.0f} s per measurement, "
+             f"{args.designs} designs on the batched path, fastest of {args.repeat}); total {total:.0f} s.", "",
+             "Model: the paper's design with every array (3 x m) or the first array only (1 x m) carrying m modes. "
+             "Frequencies are given (a `SolarArray` does not derive them; the uniform cantilever's own bending "
+             "frequencies pass 1000 Hz beyond about 30 modes): the paper's [1.02, 4.86, 6.35] Hz extended "
+             "geometrically from the third mode (ratio 1.12 up to 30 modes, 1.025 above); mode kinds the default "
+             "(bending and torsion alternating), P_f and H_f from the cantilever's mode shapes. States: "
+             "2 x (modes + 6 isolator DOF).", "",
+             "| model | states | top mode (Hz) | single path (s) | batched (ms/design) | IPOPT constructor (s) | "
+             "IPOPT build_time_s | IPOPT solve (s) | iterations | s/iteration |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['model']} | {r['flexible_states']} | {r['top_frequency_hz']:.0f} | "
+                     f"{cell(r, 'single', 'seconds', '{:.2f}')} | {cell(r, 'batched', 'ms_per_design', '{:.2f}')} | "
+                     f"{cell(r, 'ipopt', 'constructor_s', '{:.1f}')} | {cell(r, 'ipopt', 'build_time_s', '{:.1f}')} | "
+                     f"{cell(r, 'ipopt', 'solve_s', '{:.1f}')} | {cell(r, 'ipopt', 'iterations', '{:d}')} | "
+                     f"{cell(r, 'ipopt', 's_per_iteration', '{:.2f}')} |")
+    lines += ["", "Log-log slope p of cost ~ states^p (least squares over the measured sizes; "
+              "in brackets over the largest four sizes where measured):", ""]
+    for k in series:
+        s, t = slopes[k], top[k]
+        lines.append(f"- {k}: " + ("-" if s is None else f"{s:.2f}") + ("" if t is None else f" ({t:.2f})"))
+    lines += ["", "Goals (issue 16):", ""]
+    for p, a, m, goal, label in GOALS:
+        r = next((x for x in rows if x["arrays"] == a and x["modes_per_array"] == m), None)
+        if r is None:
+            continue
+        if p == "batched":
+            v = val(r, "batched", "ms_per_design")
+            v = None if v is None else 1e-3 * v
+        else:
+            v = val(r, "single", "seconds")
+        got = "not measured" if v is None else (f"{1e3 * v:.2f} ms/design" if p == "batched" else f"{v:.1f} s")
+        lines.append(f"- {label}: {got}" + ("" if v is None else f" ({v / goal:.1f}x the goal)"))
+    lines.append("")
+    (out / "bench_model_size.md").write_text("\n".join(lines))
+    print("\n".join(lines))
+    plot(out / "bench_model_size.png", states, series, rows, args.cap)
+
+
+def plot(path, states, series, rows, cap):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7.5, 5))
+    for (name, ys), mk in zip(series.items(), "osD^v"):
+        pts = [(x, y) for x, y in zip(states, ys) if y is not None]
+        if pts:
+            ax.plot(*zip(*pts), marker=mk, label=name)
+    for p, a, m, goal, label in GOALS:
+        x = next((r["flexible_states"] for r in rows if r["arrays"] == a and r["modes_per_array"] == m), None)
+        if x is None:
+            continue
+        ax.plot([x / 1.25, x * 1.25], [goal, goal], color="k", lw=2.5)
+        ax.annotate("goal: " + label.replace("`", ""), (x * 1.3, goal), fontsize=7, va="center")
+    ax.axhline(cap, color="grey", ls=":", lw=1)
+    ax.annotate(f"cap {cap:.0f} s", (states[0], cap * 1.1), fontsize=7, color="grey")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("flexible states (2 x (array modes + 6))")
+    ax.set_ylabel("wall time (s)")
+    ax.set_title("vipopt cost against the array model's size")
+    ax.legend(fontsize=7, loc="upper left")
+    ax.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+
+
+if __name__ == "__main__":
+    main()
