@@ -83,3 +83,27 @@ def test_high_frequency_roll_off_is_20_db_per_decade(model):
     G = np.abs(np.diagonal(frequency_response(model, [1e4, 1e5]), axis1=1, axis2=2))
     slope_db = 20 * np.log10(G[1] / G[0])
     assert_allclose(slope_db, -20.0, atol=0.01)
+
+
+def test_block_by_block_solve_equals_one_solve_per_frequency():
+    """FlexibleSystem solves the frequency grid in blocks of FREQUENCY_BLOCK matrices; on a grid
+    that is not a multiple of the block (and with three-parameter struts' y(jw) in it) every
+    point equals its own dense solve of -w^2 M_f + jw C_f + K_f + sum y g g^T."""
+    import dataclasses
+
+    from vipopt.design import paper_design
+    from vipopt.statespace import FlexibleSystem
+    from vipopt.structure import build_model
+
+    d = paper_design()
+    d = d.replace(struts=dataclasses.replace(d.struts, model="three_parameter", series_stiffness_n_per_m=3e5))
+    model = build_model(d)
+    fs = FlexibleSystem(model)
+    w = 2 * np.pi * np.geomspace(0.01, 500.0, 2 * FlexibleSystem.FREQUENCY_BLOCK + 5)
+    eta = fs.modal_response(w)
+    Q = model.flexible_basis
+    rf = model.flexible_relaxation
+    for i, wi in enumerate(w):
+        Z = -wi ** 2 * (Q.T @ model.M @ Q) + 1j * wi * (Q.T @ model.C @ Q) + Q.T @ model.K @ Q
+        Z = Z + rf.dynamic_stiffness([wi])[0]
+        np.testing.assert_allclose(eta[i], np.linalg.solve(Z, Q.T @ model.U), rtol=1e-12, atol=1e-12 * np.abs(eta[i]).max())

@@ -61,13 +61,26 @@ class FlexibleSystem:
             out = out + self.relaxation.dynamic_output(w)[:, outputs]
         return out @ eta
 
+    #: Frequencies assembled and solved together: a block of dynamic stiffness matrices small
+    #: enough to stay in cache (a whole margin grid at once is memory traffic, not arithmetic).
+    FREQUENCY_BLOCK = 16
+
     def _modal(self, w, inputs):
-        jw = 1j * w[:, None, None]
-        Z = -(w[:, None, None] ** 2) * self.Mf + jw * self.Cf + self.Kf
-        if self.relaxation is not None:
-            Z = Z + self.relaxation.dynamic_stiffness(w)
-        rhs = np.broadcast_to(self.Uf[:, inputs], (len(w),) + self.Uf[:, inputs].shape)
-        return np.linalg.solve(Z, rhs)
+        """(-w^2 M_f + jw C_f + K_f)^-1 U_f for each w, block by block, the real and imaginary
+        parts written in place (the same floating-point operations as the whole-grid form)."""
+        U = self.Uf[:, inputs]
+        n = self.Kf.shape[0]
+        out = np.empty((len(w), n, U.shape[1]), complex)
+        for start in range(0, len(w), self.FREQUENCY_BLOCK):
+            wb = w[start:start + self.FREQUENCY_BLOCK]
+            Z = np.empty((len(wb), n, n), complex)
+            np.multiply(-(wb[:, None, None] ** 2), self.Mf, out=Z.real)
+            Z.real += self.Kf
+            np.multiply(wb[:, None, None], self.Cf, out=Z.imag)
+            if self.relaxation is not None:
+                Z += self.relaxation.dynamic_stiffness(wb)
+            out[start:start + len(wb)] = np.linalg.solve(Z, np.broadcast_to(U, (len(wb),) + U.shape))
+        return out
 
     def modal_response(self, omega_rad_s, inputs=slice(None)):
         """Flexible modal coordinates eta(jw) for the given inputs, shape (len(w), n - 6, n_in)."""
