@@ -242,3 +242,56 @@ def test_stability_margins_refuses_what_it_cannot_read():
         vipopt.stability_margins("L(s)")
     with pytest.raises(ValueError, match="continuous-time"):
         vipopt.stability_margins(control.tf([1.0], [1.0, 0.5], 0.1))
+
+
+def _with_modes(design, modes, ratio=1.12):
+    """``design`` with ``modes`` modes on every array, the paper's frequencies extended geometrically."""
+    import dataclasses
+
+    arrays = []
+    for a in design.arrays:
+        f = list(np.asarray(a.frequencies_hz, float))
+        while len(f) < modes:
+            f.append(f[-1] * ratio)
+        arrays.append(dataclasses.replace(a, frequencies_hz=np.array(f[:modes]),
+                                          damping_ratio=np.full(modes, float(a.damping_ratio[0])), mode_kinds=None))
+    return design.replace(arrays=tuple(arrays))
+
+
+@pytest.mark.parametrize("loop_model", ["coupled", pytest.param("cascade", marks=pytest.mark.slow)])
+def test_large_models_use_the_verified_modal_plant_and_keep_their_margins(loop_model):
+    """From MODAL_PLANT_MIN_STATES flexible states the continuous plant is evaluated in modal form
+    once it agrees with the dense solve; the margins equal the dense path's to 1e-12. The paper's
+    model keeps the dense solve, and a failed check falls back to it bit for bit."""
+    import dataclasses
+
+    import vipopt.margins as margins
+    from vipopt.design import paper_design
+
+    base = paper_design()
+    base = base.replace(controller=dataclasses.replace(base.controller, loop_model=loop_model))
+    big = _with_modes(base, 18)                        # 120 flexible states
+    loop = AttitudeLoop(big)
+    assert loop._flexible_realisation[0].shape[0] >= margins.MODAL_PLANT_MIN_STATES
+    fast = loop.all_margins()
+    assert loop._modal_plant
+    w = 2 * np.pi * np.geomspace(0.01, 300.0, 200)
+    dense = loop._dense_flexible_plant(w)
+    assert np.abs(loop._modal_plant(w) - dense).max() <= 1e-10 * np.abs(dense).max()
+    slow_loop = AttitudeLoop(big)
+    slow_loop._modal_plant = False                     # the dense solve throughout
+    slow = slow_loop.all_margins()
+    for axis in "xyz":
+        for field in ("gain_margin_db", "phase_margin_deg", "gain_crossover_hz", "phase_crossover_hz", "bandwidth_hz"):
+            a, b = getattr(fast[axis], field), getattr(slow[axis], field)
+            assert a == pytest.approx(b, rel=1e-12, abs=1e-12), (axis, field)
+    small = AttitudeLoop(base)
+    small.all_margins()
+    assert small._modal_plant is False
+    old = margins.MODAL_PLANT_RTOL
+    try:
+        margins.MODAL_PLANT_RTOL = 0.0                 # no modal form passes: the dense solve, exactly
+        refused = AttitudeLoop(big)
+        assert refused.all_margins() == slow and refused._modal_plant is False
+    finally:
+        margins.MODAL_PLANT_RTOL = old

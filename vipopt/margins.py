@@ -446,6 +446,31 @@ def _bilinear_margins(m, period_s):
                        tuple(hz(f) for f in m.gain_crossovers_hz))
 
 
+#: Flexible states from which the continuous loop plant is evaluated in modal form (one
+#: eigen-decomposition, then O(states) per frequency) instead of one dense solve per frequency;
+#: smaller models keep the dense solve (their numbers do not move).
+MODAL_PLANT_MIN_STATES = 120
+#: Largest disagreement, relative to the response's size at each check frequency, between the
+#: modal and the dense response for the modal form to be used.
+MODAL_PLANT_RTOL = 1e-10
+
+
+class _ModalResponse:
+    """C (jwI - A)^-1 B as sum_k (C v_k)(u_k^T B) / (jw - lambda_k), from one eigen-decomposition
+    A = V diag(lambda) V^-1 (u_k^T the rows of V^-1)."""
+
+    def __init__(self, A, B, C):
+        self.lam, V = np.linalg.eig(A)
+        self.left = C @ V
+        self.right = np.linalg.solve(V, B.astype(complex))
+
+    def __call__(self, omega_rad_s):
+        w = np.asarray(omega_rad_s, float)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            H = 1.0 / (1j * w[:, None] - self.lam[None, :])
+        return (H[:, None, :] * self.left[None]) @ self.right
+
+
 class AttitudeLoop:
     """PID attitude loop of a design, coupled or cascade (see the module docstring), with the
     design's control law: continuous or sampled, with or without a derivative filter
@@ -485,6 +510,8 @@ class AttitudeLoop:
         else:
             self._Ib_inv = np.linalg.inv(m.M[BUS_ROTATION, BUS_ROTATION])
         self.A_plant, self.B_plant, self.C_theta, self.C_rate = A[0], B[0], C_theta[0], C_rate[0]
+        self._flexible_realisation = (A_f, B_f, C_f)
+        self._modal_plant = None     # built and verified on first use (_flexible_plant)
         if self.law.sampled:
             T = self.law.period_s
             Phi, Gam = zoh(A, B, T)
@@ -519,10 +546,35 @@ class AttitudeLoop:
         with np.errstate(divide="ignore", invalid="ignore"):
             if self.loop_model == "coupled":
                 # the flexible part is the modal response of the torque inputs
-                eta = self._fs.modal_response(w, TORQUE)
-                return -self._rigid_gain / (w[:, None, None] ** 2) + self._flex_out @ eta
-            G = self._fs.response(w, inputs=TORQUE, outputs=TORQUE)
-            return -(self._Ib_inv @ G) / (w[:, None, None] ** 2)
+                return -self._rigid_gain / (w[:, None, None] ** 2) + self._flexible_plant(w)
+            return -(self._Ib_inv @ self._flexible_plant(w)) / (w[:, None, None] ** 2)
+
+    def _dense_flexible_plant(self, w):
+        """The continuous plant's flexible part by a dense solve per frequency: theta_b of the
+        flexible coordinates (coupled) or the transmitted torque (cascade), per torque."""
+        if self.loop_model == "coupled":
+            return self._flex_out @ self._fs.modal_response(w, TORQUE)
+        return self._fs.response(w, inputs=TORQUE, outputs=TORQUE)
+
+    def _flexible_plant(self, w):
+        """:meth:`_dense_flexible_plant`, or for a large model (MODAL_PLANT_MIN_STATES) its modal
+        form once that agrees with the dense solve (MODAL_PLANT_RTOL) at 15 frequencies from
+        1e-3 to 1e4 rad/s and at the frequency of every mode."""
+        if self._modal_plant is None:
+            self._modal_plant = False
+            A_f, B_f, C_f = self._flexible_realisation
+            if A_f.shape[0] >= MODAL_PLANT_MIN_STATES:
+                nf = self.model.flexible_basis.shape[1]
+                C = (np.hstack([self._flex_out, np.zeros((3, A_f.shape[0] - nf))]) if self.loop_model == "coupled"
+                     else C_f[TORQUE])
+                modal = _ModalResponse(A_f, B_f[:, TORQUE], C)
+                lam = modal.lam
+                w_check = np.unique(np.concatenate([np.geomspace(1e-3, 1e4, 15), np.abs(lam[lam.imag > 0])]))
+                dense, fast = self._dense_flexible_plant(w_check), modal(w_check)
+                scale = np.abs(dense).max(axis=(1, 2))
+                if np.all(np.abs(fast - dense).max(axis=(1, 2)) <= MODAL_PLANT_RTOL * scale):
+                    self._modal_plant = modal
+        return self._modal_plant(w) if self._modal_plant else self._dense_flexible_plant(w)
 
     # --- loops -----------------------------------------------------------------------------
 
