@@ -9,7 +9,7 @@ form built four (n_w, n, n) complex temporaries; the block form writes the real 
 parts of FREQUENCY_BLOCK matrices in place and solves them while they are in cache. Both are
 timed here in one process, alternated, one BLAS thread, on the torque columns over a 400-point
 grid and on a whole `evaluate` (the block form swapped for the whole-grid one), for growing
-array models (the paper's design with m modes per array, as bench_model_size.py builds them).
+array models (bench_model_size.sized_design: the paper's design with m modes per array).
 The results must be bit for bit the same: the block form does the same floating-point
 operations in the same order.
 """
@@ -21,7 +21,6 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("MKL_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
-import dataclasses  # noqa: E402
 import json  # noqa: E402
 import math  # noqa: E402
 import platform  # noqa: E402
@@ -43,29 +42,13 @@ def whole_grid(self, w, inputs):
     return np.linalg.solve(Z, rhs)
 
 
-def design_with_modes(arrays, modes):
-    """The paper's design with ``modes`` modes on each of the first ``arrays`` arrays (the rest
-    removed): frequencies extended geometrically from the paper's three (bench_model_size.py)."""
-    from vipopt.design import paper_design
-
-    d = paper_design()
-    ratio = 1.12 if modes <= 30 else 1.025
-    out = []
-    for a in d.arrays[:arrays]:
-        f = list(np.asarray(a.frequencies_hz, float))
-        while len(f) < modes:
-            f.append(f[-1] * ratio)
-        out.append(dataclasses.replace(a, frequencies_hz=np.array(f[:modes]),
-                                       damping_ratio=np.full(modes, float(a.damping_ratio[0])), mode_kinds=None))
-    return d.replace(arrays=tuple(out))
-
-
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--repeat", type=int, default=3, help="rounds, fastest kept (default 3)")
     parser.add_argument("--out", default="results/benchmarks")
     args = parser.parse_args(argv)
 
+    from bench_model_size import sized_design    # the same models as the model-size benchmark
     from vipopt.layout import TORQUE
     from vipopt.requirements import evaluate
     from vipopt.statespace import FlexibleSystem
@@ -76,7 +59,7 @@ def main(argv=None):
     load_before = os.getloadavg()[0]
     rows = []
     for arrays, modes in SIZES:
-        d = design_with_modes(arrays, modes)
+        d, _ = sized_design(arrays, modes)
         fs = FlexibleSystem(build_model(d))
         identical = bool(np.array_equal(block_form(fs, w, TORQUE), whole_grid(fs, w, TORQUE)))
         t = {"block": math.inf, "whole": math.inf, "evaluate_block": math.inf, "evaluate_whole": math.inf}

@@ -34,8 +34,8 @@ from .control_law import (ControlLaw, bilinear_modal, continuous_closed_loop, co
                           sampled_closed_loop, zoh)
 from .margins import continuous_abscissa, plant_realisation, sampled_abscissa
 from .requirements import LOOP_GROUPS, column_name, group, loop_requirement_value, requirement_columns, requirement_set
-from .structure import (StrutRelaxation, first_order, parallel_axis_inertia, parametric_structure, relaxation_count,
-                        rigid_body_modes, wrench_output)
+from .structure import (first_order, parallel_axis_inertia, parallel_damping, parametric_structure, relaxation_count,
+                        rigid_body_modes, strut_relaxation, wrench_output)
 
 __all__ = ["BatchInputs", "BatchResult", "evaluate_batch", "inputs_from_designs"]
 
@@ -280,10 +280,9 @@ class _Modal:
             M[:, BUS_ROTATION, BUS_ROTATION] = parallel_axis_inertia(inputs.bus_inertia_kg_m2, base.bus.mass_kg,
                                                                      base.bus.mass_centre_offset_m)
         k = np.asarray(inputs.stiffness_n_per_m, float)
-        c = np.asarray(inputs.damping_n_s_per_m, float)
-        relaxation = _relaxation(ps, c, inputs.series_stiffness(base))
-        if relaxation is not None:   # the relaxing dashpots are in the series branches, not in C
-            c = np.where(np.isfinite(inputs.series_stiffness(base)), 0.0, c)
+        ks = inputs.series_stiffness(base)
+        relaxation = strut_relaxation(ps, inputs.damping_n_s_per_m, ks)
+        c = parallel_damping(inputs.damping_n_s_per_m, ks)   # the relaxing dashpots are in the series branches
         K = np.einsum("ni,ijk->njk", k, ps.K_unit)
         C = np.einsum("ni,ijk->njk", c, ps.K_unit)
         K_e = np.einsum("ni,ijk->njk", k, ps.E_unit)
@@ -322,20 +321,6 @@ class _Modal:
         self.relaxation = relaxation
         self.loop_model = base.controller.loop_model
         self.law = inputs.law(base)
-
-
-def _relaxation(ps, damping_n_s_per_m, series_stiffness_n_per_m):
-    """Stacked :class:`~vipopt.structure.StrutRelaxation` of a chunk (its designs share which
-    struts relax, :func:`_chunks`), or None."""
-    if series_stiffness_n_per_m is None:
-        return None
-    idx = np.flatnonzero(np.isfinite(series_stiffness_n_per_m[0]))
-    if not len(idx):
-        return None
-    N = len(series_stiffness_n_per_m)
-    g = ps.elongation_rows[idx]
-    return StrutRelaxation(np.broadcast_to(g, (N,) + g.shape), np.broadcast_to(ps.wrench_directions[idx].T, (N, 6, len(idx))),
-                           series_stiffness_n_per_m[:, idx], damping_n_s_per_m[:, idx])
 
 
 def _modal_grid(lam, w, res, deriv=False, block=32):

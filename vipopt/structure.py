@@ -339,21 +339,28 @@ class StrutRelaxation:
         return self.wrench @ (y[..., :, None] * self.elongation)
 
 
-def strut_relaxation(elongation, wrench, design_struts):
-    """The :class:`StrutRelaxation` of a design's relaxing struts, or None.
+def strut_relaxation(ps, damping_n_s_per_m, series_stiffness_n_per_m):
+    """The :class:`StrutRelaxation` of the relaxing struts (finite series stiffness), or None.
 
     Parameters
     ----------
-    elongation : ndarray, shape (N, n)
-    wrench : ndarray, shape (N, 6)
-        :func:`strut_rows`.
-    design_struts : Struts
+    ps : ParametricStructure
+        Its ``elongation_rows`` and ``wrench_directions`` (:func:`strut_rows`).
+    damping_n_s_per_m : array_like, shape (..., N)
+    series_stiffness_n_per_m : array_like, shape (..., N), or None
+        None (two-parameter struts) gives None. A stack of designs must share which struts
+        relax (the batched evaluator's chunks do); the first design's are taken.
     """
-    idx = design_struts.relaxing
+    if series_stiffness_n_per_m is None:
+        return None
+    ks = np.asarray(series_stiffness_n_per_m, float)
+    idx = np.flatnonzero(np.isfinite(ks.reshape(-1, ks.shape[-1])[0]))
     if not len(idx):
         return None
-    return StrutRelaxation(elongation[idx], wrench[idx].T, np.asarray(design_struts.series_stiffness_n_per_m)[idx],
-                           np.asarray(design_struts.damping_n_s_per_m, float)[idx])
+    lead = ks.shape[:-1]
+    g, w = ps.elongation_rows[idx], ps.wrench_directions[idx].T
+    return StrutRelaxation(np.broadcast_to(g, lead + g.shape), np.broadcast_to(w, lead + w.shape), ks[..., idx],
+                           np.asarray(damping_n_s_per_m, float)[..., idx])
 
 
 @dataclass(frozen=True)
@@ -524,12 +531,14 @@ def parametric_structure(design):
     return ParametricStructure(M, K_unit, E_unit, S, ratio, U, Phi, Q, g, w)
 
 
-def parallel_damping(struts):
-    """The dashpots that act beside the springs, c_i, with the three-parameter struts' relaxing
-    dashpots (in their series branches) set to 0."""
-    c = np.array(struts.damping_n_s_per_m, float)
-    c[struts.relaxing] = 0.0
-    return c
+def parallel_damping(damping_n_s_per_m, series_stiffness_n_per_m):
+    """The dashpots that act beside the springs, c_i, with the relaxing dashpots of
+    three-parameter struts (finite series stiffness, in their series branches) set to 0; shapes
+    (..., N), the series stiffness None for two-parameter struts."""
+    c = np.asarray(damping_n_s_per_m, float)
+    if series_stiffness_n_per_m is None:
+        return c
+    return np.where(np.isfinite(np.asarray(series_stiffness_n_per_m, float)), 0.0, c)
 
 
 def assemble(ps, stiffness_n_per_m, damping_n_s_per_m, mode_omega_rad_s, mode_damping_ratio, ops=NUMPY_OPS):
@@ -586,7 +595,8 @@ def build_model(design):
     ps = parametric_structure(design)
     omega = np.concatenate([2 * np.pi * np.asarray(a.frequencies_hz, float) for a in design.arrays] or [np.zeros(0)])
     zeta = np.concatenate([np.asarray(a.damping_ratio, float) for a in design.arrays] or [np.zeros(0)])
-    K, C, K_e, C_e = assemble(ps, np.asarray(design.struts.stiffness_n_per_m, float), parallel_damping(design.struts),
-                              omega, zeta)
+    s = design.struts
+    K, C, K_e, C_e = assemble(ps, np.asarray(s.stiffness_n_per_m, float),
+                              parallel_damping(s.damping_n_s_per_m, s.series_stiffness_n_per_m), omega, zeta)
     return StructuralModel(design, ps.M, C, K, K_e, C_e, ps.U, ps.rigid_modes, ps.flexible_basis,
-                           strut_relaxation(ps.elongation_rows, ps.wrench_directions, design.struts))
+                           strut_relaxation(ps, s.damping_n_s_per_m, s.series_stiffness_n_per_m))

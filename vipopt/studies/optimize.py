@@ -207,6 +207,14 @@ def replot(out, run_info):
     return plot_convergence(pd.read_csv(out / "convergence.csv"), run_info, out)
 
 
+def _starts_table(results, best):
+    """The markdown table of the starts, the best one marked."""
+    return (["| start | status | exact feasible | objective | iterations | exchange rounds | wall time (s) |",
+             "|---|---|---|---|---|---|---|"]
+            + [f"| {r.start}{' (best)' if r is best else ''} | {r.status} | {r.feasible} | {r.objective:.6g} | "
+               f"{r.iterations} | {r.exchange_rounds} | {r.wall_time_s:.1f} |" for r in results])
+
+
 def _fixed_summary(o, best, fixed):
     """The section comparing the optimum with the co-design that holds some variables fixed."""
     problem, results, fixed_best = fixed
@@ -214,12 +222,7 @@ def _fixed_summary(o, best, fixed):
     lines = [f"## With {names} held at the base design's values", "",
              f"The same problem without those variables (`optimum_fixed_variables.csv`; IPOPT built in "
              f"{problem.build_time_s:.2f} s):", "",
-             "| start | status | exact feasible | objective | iterations | exchange rounds | wall time (s) |",
-             "|---|---|---|---|---|---|---|"]
-    for r in results:
-        lines.append(f"| {r.start}{' (best)' if r is fixed_best else ''} | {r.status} | {r.feasible} | "
-                     f"{r.objective:.6g} | {r.iterations} | {r.exchange_rounds} | {r.wall_time_s:.1f} |")
-    lines.append("")
+             *_starts_table(results, fixed_best), ""]
     if fixed_best is None:
         lines += ["No start of the fixed-variable problem passes the exact checks.", ""]
         return lines
@@ -241,12 +244,7 @@ def _summary(study, problem, results, best, comparison, design_file, ev_base, ev
         lines.append(f"- `{v.name}` in [{v.lower:g}, {v.upper:g}], {v.scale} scale" + (", per strut" if v.per_strut else ""))
     lines += ["", f"IPOPT through CasADi `nlpsol`, built once ({problem.build_time_s:.2f} s) and reused for "
               f"{len(results)} starts; sample frequencies and exchange slots are solver parameters.", "",
-              "| start | status | exact feasible | objective | iterations | exchange rounds | wall time (s) |",
-              "|---|---|---|---|---|---|---|"]
-    for r in results:
-        lines.append(f"| {r.start}{' (best)' if r is best else ''} | {r.status} | {r.feasible} | {r.objective:.6g} | "
-                     f"{r.iterations} | {r.exchange_rounds} | {r.wall_time_s:.1f} |")
-    lines.append("")
+              *_starts_table(results, best), ""]
     if best is None:
         lines += ["**No start reached a design that passes the exact checks.** The least-violating",
                   "start's requirements are compared below; the study's requirement set may be infeasible.", ""]
