@@ -351,10 +351,19 @@ def map_chunks(function, chunks, backend="processes", workers=0, scheduler_addre
         try:
             futures = client.map(function, chunks, pure=False)
             index = {f.key: i for i, f in enumerate(futures)}
+            # each result is fetched as its task completes and its future released at once, so
+            # that a worker holds only the results not yet fetched (holding every one until the
+            # end made one worker spend 20 % more CPU on the same Monte Carlo tasks as two)
+            done = as_completed(futures, with_results=True)
+            del futures
+            results = [None] * len(chunks)
             with progress(None, quiet, desc, total=sum(sizes), unit=unit) as bar:
-                for f in as_completed(futures):
-                    bar.update(sizes[index[f.key]])
-            return client.gather(futures)
+                for f, result in done:
+                    i = index[f.key]
+                    results[i] = result
+                    f.release()
+                    bar.update(sizes[i])
+            return results
         finally:
             if isinstance(scheduler_address, str):
                 client.close()
