@@ -260,19 +260,19 @@ def _with_modes(design, modes, ratio=1.12):
 
 @pytest.mark.parametrize("loop_model", ["coupled", pytest.param("cascade", marks=pytest.mark.slow)])
 def test_large_models_use_the_verified_modal_plant_and_keep_their_margins(loop_model):
-    """From MODAL_PLANT_MIN_STATES flexible states the continuous plant is evaluated in modal form
+    """From statespace.MODAL_MIN_STATES flexible states the continuous plant is evaluated in modal form
     once it agrees with the dense solve; the margins equal the dense path's to 1e-12. The paper's
     model keeps the dense solve, and a failed check falls back to it bit for bit."""
     import dataclasses
 
-    import vipopt.margins as margins
+    import vipopt.statespace as statespace
     from vipopt.design import paper_design
 
     base = paper_design()
     base = base.replace(controller=dataclasses.replace(base.controller, loop_model=loop_model))
     big = _with_modes(base, 18)                        # 120 flexible states
     loop = AttitudeLoop(big)
-    assert loop._flexible_realisation[0].shape[0] >= margins.MODAL_PLANT_MIN_STATES
+    assert loop._flexible_realisation[0].shape[0] >= statespace.MODAL_MIN_STATES
     fast = loop.all_margins()
     assert loop._modal_plant
     w = 2 * np.pi * np.geomspace(0.01, 300.0, 200)
@@ -288,10 +288,10 @@ def test_large_models_use_the_verified_modal_plant_and_keep_their_margins(loop_m
     small = AttitudeLoop(base)
     small.all_margins()
     assert small._modal_plant is False
-    old = margins.MODAL_PLANT_RTOL
+    old = statespace.MODAL_RTOL
     try:
-        margins.MODAL_PLANT_RTOL = 0.0                 # no modal form passes: the dense solve, exactly
+        statespace.MODAL_RTOL = 0.0                    # no modal form passes: the dense solve, exactly
         refused = AttitudeLoop(big)
         assert refused.all_margins() == slow and refused._modal_plant is False
     finally:
-        margins.MODAL_PLANT_RTOL = old
+        statespace.MODAL_RTOL = old

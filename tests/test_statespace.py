@@ -107,3 +107,67 @@ def test_block_by_block_solve_equals_one_solve_per_frequency():
         Z = -wi ** 2 * (Q.T @ model.M @ Q) + 1j * wi * (Q.T @ model.C @ Q) + Q.T @ model.K @ Q
         Z = Z + rf.dynamic_stiffness([wi])[0]
         np.testing.assert_allclose(eta[i], np.linalg.solve(Z, Q.T @ model.U), rtol=1e-12, atol=1e-12 * np.abs(eta[i]).max())
+
+
+def test_large_models_take_the_verified_modal_response_and_keep_their_requirements():
+    """From MODAL_MIN_STATES flexible states G(jw) is evaluated in modal form once it agrees with
+    the dense solve; the isolation peaks and torque deviations equal the dense path's, the paper's
+    model keeps the dense solve, a point on an undamped pole takes the dense solve, and a failed
+    check falls back to the dense solve bit for bit."""
+    import dataclasses
+
+    import vipopt.statespace as statespace
+    from vipopt.analysis import isolation_peaks, torque_deviations
+    from vipopt.design import paper_design
+    from vipopt.statespace import FlexibleSystem
+    from vipopt.structure import build_model
+
+    base = paper_design()
+    arrays = []
+    for a in base.arrays:                              # 18 modes an array: 120 flexible states
+        f = list(np.asarray(a.frequencies_hz, float))
+        while len(f) < 18:
+            f.append(f[-1] * 1.12)
+        arrays.append(dataclasses.replace(a, frequencies_hz=np.array(f), damping_ratio=np.full(18, float(a.damping_ratio[0])),
+                                          mode_kinds=None))
+    big = build_model(base.replace(arrays=tuple(arrays)))
+    fs = FlexibleSystem(big)
+    assert fs.modal_form().lam.size >= statespace.MODAL_MIN_STATES
+    w = 2 * np.pi * np.geomspace(0.01, 3000.0, 300)
+    G = fs.response(w)
+    assert fs._verified_modal()
+    dense = fs.dense_response(w)
+    assert np.abs(G - dense).max() <= 1e-10 * np.abs(dense).max()
+    # the same requirement values as with the dense solve throughout
+    dense_fs = FlexibleSystem(big)
+    dense_fs._modal_verified = False
+    for fast, slow in ((isolation_peaks(big, system=fs), isolation_peaks(big, system=dense_fs)),
+                       (torque_deviations(big, system=fs), torque_deviations(big, system=dense_fs))):
+        for k in fast:
+            for name, a in dataclasses.asdict(fast[k]).items():
+                b = getattr(slow[k], name)
+                if name == "freq_hz":
+                    # an extremum is flat: rounding of 1e-14 in |G| moves it by sqrt of that
+                    # relative (a minimum at 0 Hz lands within 2e-8 Hz of it)
+                    assert a == pytest.approx(b, rel=1e-6, abs=1e-6), (k, name)
+                else:
+                    assert a == pytest.approx(b, rel=1e-9, abs=1e-12), (k, name)
+    # a point exactly on an undamped pole (one made so here) takes the dense solve there
+    modal = fs._verified_modal()
+    k = int(np.argmax(modal.lam.imag))
+    w_pole = float(modal.lam[k].imag)
+    modal.lam = modal.lam.copy()
+    modal.lam[k] = 1j * w_pole
+    at = fs.response(np.array([0.5 * w_pole, w_pole]))
+    assert not np.isfinite(modal(np.array([w_pole]))).all()
+    assert np.array_equal(at[1], fs.dense_response(np.array([w_pole]))[0])
+    assert_allclose(at[0], modal(np.array([0.5 * w_pole]))[0], rtol=1e-13)   # the modal form elsewhere
+    # the paper's model: no modal form at all
+    assert FlexibleSystem(build_model(base)).modal_form() is None
+    old = statespace.MODAL_RTOL
+    try:
+        statespace.MODAL_RTOL = 0.0                    # no modal form passes: the dense solve, exactly
+        refused = FlexibleSystem(big)
+        assert np.array_equal(refused.response(w), dense) and refused._verified_modal() is False
+    finally:
+        statespace.MODAL_RTOL = old

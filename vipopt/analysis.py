@@ -173,14 +173,17 @@ class IsolationPeak:
     bound: float
 
 
-def isolation_peaks(model, band_min_hz=100.0, directions=DIRECTIONS, rtol=1e-9):
+def isolation_peaks(model, band_min_hz=100.0, directions=DIRECTIONS, rtol=1e-9, system=None):
     """Exact peak of |G_ii(j w)| for w >= 2 pi band_min_hz, per direction.
+
+    ``system`` is the model's :class:`vipopt.statespace.FlexibleSystem`, when one is at hand
+    (its factorisations are then shared).
 
     References
     ----------
     Sect. 3.2, seed paper: disturbances above 100 Hz attenuated by more than 90 %.
     """
-    fs = FlexibleSystem(model)
+    fs = FlexibleSystem(model) if system is None else system
     A, B, C, _ = model.flexible_state_space()
     out = {}
     for name in directions:
@@ -210,14 +213,16 @@ class TorqueDeviation:
     min_transmissibility: float
 
 
-def torque_deviations(model, band_max_hz=2.0, rtol=1e-9):
+def torque_deviations(model, band_max_hz=2.0, rtol=1e-9, system=None):
     """Control-torque deviation of rx, ry and rz below band_max_hz ("unaffected torque").
+
+    ``system``: as in :func:`isolation_peaks`.
 
     References
     ----------
     Sect. 3.2, seed paper: the effective torque below 2 Hz must not be influenced.
     """
-    fs = FlexibleSystem(model)
+    fs = FlexibleSystem(model) if system is None else system
     A, B, C, _ = model.flexible_state_space()
     out = {}
     for name in ("rx", "ry", "rz"):

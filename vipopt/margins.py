@@ -446,31 +446,6 @@ def _bilinear_margins(m, period_s):
                        tuple(hz(f) for f in m.gain_crossovers_hz))
 
 
-#: Flexible states from which the continuous loop plant is evaluated in modal form (one
-#: eigen-decomposition, then O(states) per frequency) instead of one dense solve per frequency;
-#: smaller models keep the dense solve (their numbers do not move).
-MODAL_PLANT_MIN_STATES = 120
-#: Largest disagreement, relative to the response's size at each check frequency, between the
-#: modal and the dense response for the modal form to be used.
-MODAL_PLANT_RTOL = 1e-10
-
-
-class _ModalResponse:
-    """C (jwI - A)^-1 B as sum_k (C v_k)(u_k^T B) / (jw - lambda_k), from one eigen-decomposition
-    A = V diag(lambda) V^-1 (u_k^T the rows of V^-1)."""
-
-    def __init__(self, A, B, C):
-        self.lam, V = np.linalg.eig(A)
-        self.left = C @ V
-        self.right = np.linalg.solve(V, B.astype(complex))
-
-    def __call__(self, omega_rad_s):
-        w = np.asarray(omega_rad_s, float)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            H = 1.0 / (1j * w[:, None] - self.lam[None, :])
-        return (H[:, None, :] * self.left[None]) @ self.right
-
-
 class AttitudeLoop:
     """PID attitude loop of a design, coupled or cascade (see the module docstring), with the
     design's control law: continuous or sampled, with or without a derivative filter
@@ -482,9 +457,11 @@ class AttitudeLoop:
     model : StructuralModel, optional
     loop_model : {"coupled", "cascade"}, optional
         Defaults to ``design.controller.loop_model``.
+    system : FlexibleSystem, optional
+        The model's :class:`vipopt.statespace.FlexibleSystem`, shared with other analyses.
     """
 
-    def __init__(self, design, model=None, loop_model=None):
+    def __init__(self, design, model=None, loop_model=None, system=None):
         self.design = design
         self.model = build_model(design) if model is None else model
         self.loop_model = design.controller.loop_model if loop_model is None else loop_model
@@ -492,7 +469,7 @@ class AttitudeLoop:
             raise ValueError(f"loop_model: expected 'coupled' or 'cascade', found {self.loop_model!r}")
         self.law = control_law(design.controller)
         self.kp, self.ki, self.kd = self.law.kp, self.law.ki, self.law.kd
-        self._fs = FlexibleSystem(self.model)
+        self._fs = FlexibleSystem(self.model) if system is None else system
         self._build_plant_realisation()
 
     # --- plant -----------------------------------------------------------------------------
@@ -554,25 +531,22 @@ class AttitudeLoop:
         flexible coordinates (coupled) or the transmitted torque (cascade), per torque."""
         if self.loop_model == "coupled":
             return self._flex_out @ self._fs.modal_response(w, TORQUE)
-        return self._fs.response(w, inputs=TORQUE, outputs=TORQUE)
+        return self._fs.dense_response(w, inputs=TORQUE, outputs=TORQUE)
 
     def _flexible_plant(self, w):
-        """:meth:`_dense_flexible_plant`, or for a large model (MODAL_PLANT_MIN_STATES) its modal
-        form once that agrees with the dense solve (MODAL_PLANT_RTOL) at 15 frequencies from
+        """:meth:`_dense_flexible_plant`, or for a large model (statespace.MODAL_MIN_STATES) its modal
+        form once that agrees with the dense solve (statespace.MODAL_RTOL) at 15 frequencies from
         1e-3 to 1e4 rad/s and at the frequency of every mode."""
         if self._modal_plant is None:
             self._modal_plant = False
             A_f, B_f, C_f = self._flexible_realisation
-            if A_f.shape[0] >= MODAL_PLANT_MIN_STATES:
+            if self._fs.modal_form() is not None:
                 nf = self.model.flexible_basis.shape[1]
                 C = (np.hstack([self._flex_out, np.zeros((3, A_f.shape[0] - nf))]) if self.loop_model == "coupled"
                      else C_f[TORQUE])
-                modal = _ModalResponse(A_f, B_f[:, TORQUE], C)
-                lam = modal.lam
-                w_check = np.unique(np.concatenate([np.geomspace(1e-3, 1e4, 15), np.abs(lam[lam.imag > 0])]))
-                dense, fast = self._dense_flexible_plant(w_check), modal(w_check)
-                scale = np.abs(dense).max(axis=(1, 2))
-                if np.all(np.abs(fast - dense).max(axis=(1, 2)) <= MODAL_PLANT_RTOL * scale):
+                modal = self._fs.modal_form().with_outputs(C, TORQUE)   # the model's one decomposition
+                w_check = modal.check_frequencies()
+                if modal.agrees(self._dense_flexible_plant(w_check), w_check):
                     self._modal_plant = modal
         return self._modal_plant(w) if self._modal_plant else self._dense_flexible_plant(w)
 

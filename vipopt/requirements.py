@@ -32,6 +32,7 @@ from .analysis import corner_frequencies, isolation_peaks, modal_frequencies, to
 from .design import AXES
 from .margins import AttitudeLoop
 from .structure import build_model
+from .statespace import FlexibleSystem
 
 __all__ = ["Group", "Requirement", "GROUPS", "LIMIT_GROUPS", "group", "COLUMN_SUFFIXES", "requirement_set",
            "column_name", "slack", "passed", "requirement_columns", "group_worst", "rows_worst", "gain_margin_value", "loop_requirement_value", "LOOP_GROUPS", "table_values", "RequirementResult",
@@ -518,9 +519,10 @@ def evaluate(design, model=None, loop_model=None):
     req = design.requirements
     freq_hz, zeta = modal_frequencies(model)
     corners = corner_frequencies(design)
-    iso_all = isolation_peaks(model, req.isolation_band_min_hz)
-    torque = torque_deviations(model, req.torque_band_max_hz)
-    loop = AttitudeLoop(design, model, loop_model)
+    system = FlexibleSystem(model)   # one set of factorisations (and, for a large model, one modal form)
+    iso_all = isolation_peaks(model, req.isolation_band_min_hz, system=system)
+    torque = torque_deviations(model, req.torque_band_max_hz, system=system)
+    loop = AttitudeLoop(design, model, loop_model, system=system)
     margins = loop.all_margins()
     abscissa = loop.spectral_abscissa()
     jitter = None

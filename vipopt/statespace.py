@@ -16,7 +16,65 @@ error and the tests check that:
 
 import numpy as np
 
-__all__ = ["frequency_response", "FlexibleSystem"]
+__all__ = ["frequency_response", "FlexibleSystem", "ModalResponse"]
+
+#: Flexible states from which a model's responses are evaluated in modal form (one
+#: eigen-decomposition, then O(states) per frequency) instead of one dense solve per frequency,
+#: once the modal form is verified against the dense solve; smaller models (the paper's and every
+#: committed study's) keep the dense solve, so their numbers do not move.
+MODAL_MIN_STATES = 120
+#: Largest disagreement, relative to the response's size at each check frequency, between the
+#: modal and the dense response for the modal form to be used.
+MODAL_RTOL = 1e-10
+
+
+class ModalResponse:
+    """C (jwI - A)^-1 B as sum_k (C v_k)(u_k^T B) / (jw - lambda_k), from one eigen-decomposition
+    A = V diag(lambda) V^-1 (u_k^T the rows of V^-1).
+
+    Parameters
+    ----------
+    A : ndarray, shape (n, n)
+    B : ndarray, shape (n, m)
+    C : ndarray, shape (p, n), optional
+        Outputs; more can be formed from the same decomposition with :meth:`with_outputs`.
+    """
+
+    def __init__(self, A, B, C=None):
+        self.lam, self.V = np.linalg.eig(A)
+        self.right = np.linalg.solve(self.V, B.astype(complex))
+        self.left = None if C is None else C @ self.V
+
+    def with_outputs(self, C, inputs=slice(None)):
+        """The same decomposition with outputs C and the input columns ``inputs``."""
+        out = object.__new__(ModalResponse)
+        out.lam, out.V, out.right, out.left = self.lam, self.V, self.right[:, inputs], C @ self.V
+        return out
+
+    def __call__(self, omega_rad_s, inputs=slice(None), outputs=slice(None)):
+        """Shape (len(w), p, m) (the rows ``outputs`` and columns ``inputs``); inf or NaN where
+        jw is an undamped pole."""
+        w = np.asarray(omega_rad_s, float)
+        left, right = self.left[outputs], self.right[:, inputs]
+        residues = (left.T[:, :, None] * right[:, None, :]).reshape(len(self.lam), -1)   # (n, p m)
+        H = np.subtract(1j * w[:, None], self.lam[None, :])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            np.reciprocal(H, out=H)
+        return (H @ residues).reshape(len(w), left.shape[0], right.shape[1])
+
+    def check_frequencies(self):
+        """15 frequencies from 1e-3 to 1e4 rad/s and the damped frequency of every mode (rad/s),
+        where a modal form is compared with the dense solve before it is used."""
+        lam = self.lam
+        return np.unique(np.concatenate([np.geomspace(1e-3, 1e4, 15), np.abs(lam[lam.imag > 0])]))
+
+    def agrees(self, dense, w_check, rtol=None):
+        """Whether this response equals ``dense`` (rtol of its largest entry at each frequency)."""
+        rtol = MODAL_RTOL if rtol is None else rtol
+        d, f = dense, self(w_check)
+        scale = np.abs(d).max(axis=(1, 2))
+        with np.errstate(invalid="ignore"):
+            return bool(np.all(np.abs(f - d).max(axis=(1, 2)) <= rtol * scale))
 
 
 class FlexibleSystem:
@@ -36,10 +94,49 @@ class FlexibleSystem:
         self.Kef = model.K_e @ Q
         self.Cef = model.C_e @ Q
         self.relaxation = model.flexible_relaxation  # three-parameter struts' series branches
+        self._model = model
+        self._modal_form = None       # built on first use (modal_form)
+        self._modal_verified = None   # G(jw) in modal form once verified, or False
+
+    def modal_form(self):
+        """The eigen-decomposition of the flexible realisation (:meth:`StructuralModel.flexible_state_space`)
+        as a :class:`ModalResponse` of G, built once, or None below MODAL_MIN_STATES states."""
+        if self._modal_form is None:
+            A, B, C, _ = self._model.flexible_state_space()
+            self._modal_form = ModalResponse(A, B, C) if A.shape[0] >= MODAL_MIN_STATES else False
+        return self._modal_form or None
+
+    def _verified_modal(self):
+        """G in modal form once it agrees with the dense solve at its check frequencies, else False."""
+        if self._modal_verified is None:
+            modal = self.modal_form()
+            self._modal_verified = False
+            if modal is not None:
+                w_check = modal.check_frequencies()
+                if modal.agrees(self.dense_response(w_check, slice(None), slice(None)), w_check):
+                    self._modal_verified = modal
+        return self._modal_verified
 
     def response(self, omega_rad_s, inputs=slice(None), outputs=slice(None)):
-        """G(jw) for the given angular frequencies (rad/s), shape (len(w), n_out, n_in)."""
+        """G(jw) for the given angular frequencies (rad/s), shape (len(w), n_out, n_in).
+
+        From MODAL_MIN_STATES flexible states, G is evaluated in modal form once that agrees with
+        the dense solve (MODAL_RTOL) at 15 frequencies from 1e-3 to 1e4 rad/s and at the frequency
+        of every mode; a point where the modal form is not finite (on an undamped pole) takes the
+        dense solve.
+        """
         w = np.atleast_1d(np.asarray(omega_rad_s, float))
+        modal = self._verified_modal() if len(w) else False
+        if modal:
+            G = modal(w, inputs, outputs)
+            bad = ~np.isfinite(G).all(axis=(1, 2))
+            if bad.any():
+                G[bad] = self.dense_response(w[bad], inputs, outputs)
+            return G
+        return self.dense_response(w, inputs, outputs)
+
+    def dense_response(self, w, inputs=slice(None), outputs=slice(None)):
+        """G(jw) by a dense solve per frequency (a point on an undamped mode taken beside it)."""
         try:
             return self._response(w, inputs, outputs)
         except np.linalg.LinAlgError:
