@@ -17,7 +17,9 @@ bench_model_size.sized_design models:
 
 Every variant's requirement values are compared with the dense one's. Then ``vipopt check`` on
 the same design, written to a design file, is timed as a whole process (import, read, evaluate,
-print). Writes ``bench_modal_response.md`` and ``.json``. Not a timed test.
+print). With a sampled law (``--sampled-sizes``), the coupled loop's ZOH plant is timed three
+ways: the previous whole-grid dense solve, the block-by-block dense solve and the verified modal
+form. Writes ``bench_modal_response.md`` and ``.json``. Not a timed test.
 """
 
 import os
@@ -61,6 +63,34 @@ def _evaluate(design, variant):
         statespace.MODAL_MIN_STATES, statespace.FlexibleSystem._verified_modal = saved
 
 
+SAMPLED_VARIANTS = ("whole-grid dense", "block dense", "modal")
+
+
+def _whole_grid(zm1, Phi, Gam, C):
+    """The previous sampled plant: every frequency's matrix built at once, then solved."""
+    n = Phi.shape[0]
+    return C @ np.linalg.solve(zm1[:, None, None] * np.eye(n) - (Phi - np.eye(n)),
+                               np.broadcast_to(Gam, (len(zm1),) + Gam.shape))
+
+
+def _evaluate_sampled(design, variant):
+    import vipopt.margins as margins
+    from vipopt.requirements import evaluate
+
+    saved = margins._dense_sampled, margins.AttitudeLoop._sampled_flexible_plant
+    try:
+        if variant != "modal":
+            plant = margins._dense_sampled if variant == "block dense" else _whole_grid
+            margins.AttitudeLoop._sampled_flexible_plant = lambda self, zm1: plant(zm1, *self._sampled_flexible)
+        if variant == "whole-grid dense":
+            margins._dense_sampled = _whole_grid
+        t0 = time.perf_counter()
+        ev = evaluate(design)
+        return time.perf_counter() - t0, ev
+    finally:
+        margins._dense_sampled, margins.AttitudeLoop._sampled_flexible_plant = saved
+
+
 def _values(ev):
     return {r.name: r.value for r in ev.requirements}
 
@@ -71,6 +101,7 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--repeat", type=int, default=2, help="rounds of the three variants, fastest kept (default 2)")
     parser.add_argument("--sizes", default="3x30,1x100,1x200")
+    parser.add_argument("--sampled-sizes", default="3x30", help="models evaluated with a sampled law (T = 10 ms)")
     parser.add_argument("--out", default=str(ROOT / "results" / "benchmarks"))
     args = parser.parse_args(argv)
     from vipopt.design_io import design_to_toml
@@ -111,10 +142,29 @@ def main(argv=None):
                "vipopt_check_exit": proc.returncode}
         rows.append(row)
         print(row, flush=True)
+    sampled_rows = []
+    for arrays, m in [tuple(int(v) for v in x.split("x")) for x in args.sampled_sizes.split(",") if x]:
+        import dataclasses
+
+        design, _ = sized_design(arrays, m)
+        design = design.replace(controller=dataclasses.replace(design.controller, control_period_s=0.01))
+        best = dict.fromkeys(SAMPLED_VARIANTS, math.inf)
+        values = {}
+        for v in SAMPLED_VARIANTS:                 # the whole grid takes a minute: one round
+            dt, ev = _evaluate_sampled(design, v)
+            best[v] = min(best[v], dt)
+            values[v] = _values(ev)
+        ref = values["whole-grid dense"]
+        worst = {v: max((0.0 if x == ref[k] else abs(x - ref[k]) / max(abs(ref[k]), 1e-12))
+                        for k, x in values[v].items()) for v in SAMPLED_VARIANTS[1:]}
+        row = {"model": f"{arrays} x {m}", "states": flexible_states(arrays, m), "control_period_s": 0.01,
+               "seconds": best, "largest_relative_difference_from_whole_grid": worst}
+        sampled_rows.append(row)
+        print(row, flush=True)
     report = {
         "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version(),
                     "numpy": np.__version__, "blas_threads": 1, "load_average": [list(load_before), list(os.getloadavg())]},
-        "repeat": args.repeat, "total_s": time.perf_counter() - t_all, "rows": rows,
+        "repeat": args.repeat, "total_s": time.perf_counter() - t_all, "rows": rows, "sampled_rows": sampled_rows,
         "goals": {"vipopt_check_s": {"3 x 30": 5.0, "1 x 200": 20.0}},
     }
     out = Path(args.out)
@@ -142,6 +192,23 @@ def main(argv=None):
         lines.append(f"| {r['model']} | {r['states']} | {s['dense']:.2f} | {s['modal loop plant']:.2f} | {s['modal']:.2f} | "
                      f"{s['modal loop plant'] / s['modal']:.2f}x | {d['modal loop plant']:.1e} / {d['modal']:.1e} | "
                      f"{r['vipopt_check_s']:.1f} (exit {r['vipopt_check_exit']}) |")
+    if sampled_rows:
+        lines += [
+            "",
+            "With a sampled law (T = 10 ms, the coupled loop): the flexible part's ZOH plant C (zI - Phi_f)^-1 Gamma_f "
+            "at every frequency of the margins' grids. The previous code built the whole grid's matrices at once; "
+            "the block form solves FlexibleSystem.FREQUENCY_BLOCK at a time (bit for bit the same); the modal form "
+            "takes the ZOH from the flexible realisation's eigen-decomposition, once verified (one round each):",
+            "",
+            "| model | states | whole-grid dense (s) | block dense (s) | modal (s) | speed-up over the previous code | "
+            "largest relative difference from it: block / modal |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for r in sampled_rows:
+            s_, d_ = r["seconds"], r["largest_relative_difference_from_whole_grid"]
+            lines.append(f"| {r['model']} | {r['states']} | {s_['whole-grid dense']:.2f} | {s_['block dense']:.2f} | "
+                         f"{s_['modal']:.2f} | {s_['whole-grid dense'] / s_['modal']:.1f}x | "
+                         f"{d_['block dense']:.1e} / {d_['modal']:.1e} |")
     lines += [
         "",
         "Goals (issue 16): `vipopt check` under 5 s at 3 x 30 and under 20 s at 1 x 200 (the wall time above, a "

@@ -295,3 +295,41 @@ def test_large_models_use_the_verified_modal_plant_and_keep_their_margins(loop_m
         assert refused.all_margins() == slow and refused._modal_plant is False
     finally:
         statespace.MODAL_RTOL = old
+
+
+def test_large_sampled_loops_use_the_verified_modal_zoh_and_keep_their_margins():
+    """A sampled coupled loop on a large model takes the flexible part's ZOH in modal form,
+    sum_k (C v_k) psi_k (u_k^T B) / ((z - 1) - expm1(lambda_k T)), once it agrees with the dense
+    solve: it equals C (zI - Phi_f)^-1 Gamma_f of the matrix ZOH, and the margins equal the dense
+    path's. The block-by-block dense solve equals the whole grid at once bit for bit."""
+    import dataclasses
+
+    import vipopt.margins as margins
+    from vipopt.design import paper_design
+
+    base = paper_design()
+    big = _with_modes(base, 18)
+    big = big.replace(controller=dataclasses.replace(big.controller, control_period_s=0.01))
+    loop = AttitudeLoop(big)
+    fast = loop.all_margins()
+    assert loop._sampled_modal_plant
+    T = 0.01
+    w = 2 * np.pi * np.geomspace(0.01, 49.0, 150)
+    zm1 = 2j * np.sin(0.5 * w * T) * np.exp(0.5j * w * T)
+    Phi, Gam, C = loop._sampled_flexible
+    n = Phi.shape[0]
+    whole = C @ np.linalg.solve(zm1[:, None, None] * np.eye(n) - (Phi - np.eye(n)),
+                                np.broadcast_to(Gam, (len(w),) + Gam.shape))
+    assert np.array_equal(margins._dense_sampled(zm1, Phi, Gam, C), whole)
+    assert np.abs(loop._sampled_modal_plant(zm1) - whole).max() <= 1e-10 * np.abs(whole).max()
+    slow_loop = AttitudeLoop(big)
+    slow_loop._sampled_modal_plant = False
+    slow = slow_loop.all_margins()
+    for axis in "xyz":
+        for field in ("gain_margin_db", "phase_margin_deg", "gain_crossover_hz", "phase_crossover_hz", "bandwidth_hz"):
+            a, b = getattr(fast[axis], field), getattr(slow[axis], field)
+            assert a == pytest.approx(b, rel=1e-9, abs=1e-12), (axis, field)
+    # the paper's model keeps the dense solve
+    small = AttitudeLoop(base.replace(controller=dataclasses.replace(base.controller, control_period_s=0.01)))
+    small.all_margins()
+    assert small._sampled_modal_plant is False

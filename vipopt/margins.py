@@ -44,6 +44,7 @@ from scipy.optimize import brentq
 
 from .design import AXES
 from .layout import BUS_ROTATION, RIGID_TRANSLATION, TORQUE
+from . import statespace
 from .statespace import FlexibleSystem
 from .control_law import (bilinear_realisation, continuous_closed_loop, control_law, omega_from_nu,
                           sampled_closed_loop, zoh)
@@ -446,6 +447,46 @@ def _bilinear_margins(m, period_s):
                        tuple(hz(f) for f in m.gain_crossovers_hz))
 
 
+def _dense_sampled(zm1, Phi, Gam, C):
+    """C (zI - Phi)^-1 Gam at z = 1 + zm1 (zm1 exact near z = 1), one dense solve per frequency,
+    FlexibleSystem.FREQUENCY_BLOCK frequencies at a time (the whole grid at once is memory
+    traffic: the same floating-point operations, bit for bit)."""
+    n = Phi.shape[0]
+    shifted = Phi - np.eye(n)
+    out = np.empty((len(zm1), C.shape[0], Gam.shape[1]), complex)
+    block = FlexibleSystem.FREQUENCY_BLOCK
+    for start in range(0, len(zm1), block):
+        zb = zm1[start:start + block]
+        X = np.linalg.solve(zb[:, None, None] * np.eye(n) - shifted, np.broadcast_to(Gam, (len(zb),) + Gam.shape))
+        out[start:start + len(zb)] = C @ X
+    return out
+
+
+class _SampledModalPlant:
+    """C (zI - Phi)^-1 Gamma of the ZOH of (A, B, C) from the eigen-decomposition of A (a
+    :class:`vipopt.statespace.ModalResponse`): with A = V diag(lambda) V^-1,
+    Phi = V diag(e^(lambda T)) V^-1 and Gamma = V diag(psi) V^-1 B, psi = (e^(lambda T) - 1) / lambda,
+    so C (zI - Phi)^-1 Gamma = sum_k (C v_k) psi_k (u_k^T B) / ((z - 1) - (e^(lambda_k T) - 1))
+    (derived here; expm1 keeps z - e^(lambda T) exact near z = 1 as z - 1 is)."""
+
+    def __init__(self, continuous, period_s):
+        self.continuous = continuous
+        lt = continuous.lam * period_s
+        self.shift = np.expm1(lt)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            psi = np.where(continuous.lam != 0, self.shift / np.where(continuous.lam != 0, continuous.lam, 1.0),
+                           period_s)
+        left, right = continuous.left, continuous.right
+        self.residues = ((left.T * psi[:, None])[:, :, None] * right[:, None, :]).reshape(len(lt), -1)
+        self.shape = (left.shape[0], right.shape[1])
+
+    def __call__(self, zm1):
+        H = np.subtract(zm1[:, None], self.shift[None, :])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            np.reciprocal(H, out=H)
+        return (H @ self.residues).reshape((len(zm1),) + self.shape)
+
+
 class AttitudeLoop:
     """PID attitude loop of a design, coupled or cascade (see the module docstring), with the
     design's control law: continuous or sampled, with or without a derivative filter
@@ -489,6 +530,7 @@ class AttitudeLoop:
         self.A_plant, self.B_plant, self.C_theta, self.C_rate = A[0], B[0], C_theta[0], C_rate[0]
         self._flexible_realisation = (A_f, B_f, C_f)
         self._modal_plant = None     # built and verified on first use (_flexible_plant)
+        self._sampled_modal_plant = None   # likewise (_sampled_flexible_plant)
         if self.law.sampled:
             T = self.law.period_s
             Phi, Gam = zoh(A, B, T)
@@ -507,17 +549,12 @@ class AttitudeLoop:
         if self.law.sampled:
             T = self.law.period_s
             zm1 = 2j * np.sin(0.5 * w * T) * np.exp(0.5j * w * T)        # z - 1, exact near z = 1
-            if self.loop_model == "coupled":
-                Phi, Gam, C = self._sampled_flexible
-            else:
-                Phi, Gam, C = self.Phi_plant, self.Gamma_plant, self.C_theta
-            n = Phi.shape[0]
             with np.errstate(all="ignore"):
-                X = np.linalg.solve(zm1[:, None, None] * np.eye(n) - (Phi - np.eye(n)),
-                                    np.broadcast_to(Gam, (len(w),) + Gam.shape))
-                P = C @ X
                 if self.loop_model == "coupled":   # + G T^2 (z + 1) / (2 (z - 1)^2)
-                    P = P + self._rigid_gain * (T * T * (zm1 + 2.0) / (2.0 * zm1 * zm1))[:, None, None]
+                    P = (self._sampled_flexible_plant(zm1)
+                         + self._rigid_gain * (T * T * (zm1 + 2.0) / (2.0 * zm1 * zm1))[:, None, None])
+                else:
+                    P = _dense_sampled(zm1, self.Phi_plant, self.Gamma_plant, self.C_theta)
             P[w == 0] = np.inf       # the rigid rotation's pole at z = 1
             return P
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -525,6 +562,29 @@ class AttitudeLoop:
                 # the flexible part is the modal response of the torque inputs
                 return -self._rigid_gain / (w[:, None, None] ** 2) + self._flexible_plant(w)
             return -(self._Ib_inv @ self._flexible_plant(w)) / (w[:, None, None] ** 2)
+
+    def _sampled_flexible_plant(self, zm1):
+        """The coupled sampled plant's flexible part C (zI - Phi_f)^-1 Gamma_f at z = 1 + zm1: by a
+        dense solve per frequency, or for a large model (statespace.MODAL_MIN_STATES) in modal form
+        (:class:`_SampledModalPlant`) once that agrees with the dense solve (statespace.MODAL_RTOL)
+        at the continuous plant's check frequencies."""
+        Phi, Gam, C = self._sampled_flexible
+        if self._sampled_modal_plant is None:
+            self._sampled_modal_plant = False
+            modal = self._fs.modal_form()
+            if modal is not None:
+                modal = _SampledModalPlant(modal.with_outputs(C, TORQUE), self.law.period_s)
+                w_check = modal.continuous.check_frequencies()
+                T = self.law.period_s
+                z_check = 2j * np.sin(0.5 * w_check * T) * np.exp(0.5j * w_check * T)
+                dense, fast = _dense_sampled(z_check, Phi, Gam, C), modal(z_check)
+                scale = np.abs(dense).max(axis=(1, 2))
+                with np.errstate(invalid="ignore"):
+                    if np.all(np.abs(fast - dense).max(axis=(1, 2)) <= statespace.MODAL_RTOL * scale):
+                        self._sampled_modal_plant = modal
+        if self._sampled_modal_plant:
+            return self._sampled_modal_plant(zm1)
+        return _dense_sampled(zm1, Phi, Gam, C)
 
     def _dense_flexible_plant(self, w):
         """The continuous plant's flexible part by a dense solve per frequency: theta_b of the
