@@ -22,6 +22,15 @@ For each size, in this process's forked children (one BLAS thread), sizes in ord
 3. IPOPT: ``CoDesignProblem(design, [k, c, array damping ratio]).solve()``, the constructor's
    wall time and its ``build_time_s``, the solve's wall time, iterations and time per iteration.
 
+The reduced model (``[reduction]`` with its defaults: modes below 2 x the highest frequency that
+matters, 12.4 Hz here, the isolator's highest suspension mode, plus modes above it with at least
+1 % participation; :mod:`vipopt.reduction`) is measured on the same three paths
+(``single_reduced``, ``batched_reduced``, ``ipopt_reduced``; the reduction's own time included in
+the single path, not in the others) wherever it drops a mode; where it drops none it is the full
+model. Its error is verified, not estimated: the reduced single path's requirement values against
+the full single path's (largest relative error and whether the verdict agrees), and the reduced
+IPOPT optimum lifted back to the full model and evaluated there (:func:`vipopt.reduction.lift_design`).
+
 Every measurement runs in a child with a wall-clock cap: a child over the cap is killed and the
 measurement, and that path at every larger size, is recorded as "not measured (over S s)". A
 crash in vipopt is recorded with its message.
@@ -46,7 +55,8 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 SIZES = [(3, 3), (3, 6), (3, 12), (3, 24), (3, 30), (1, 50), (1, 100), (1, 200)]
-PATHS = ("single", "batched", "ipopt")
+FULL_PATHS = ("single", "batched", "ipopt")
+PATHS = FULL_PATHS + tuple(p + "_reduced" for p in FULL_PATHS)
 GOALS = [  # (path, arrays, modes, seconds, label)
     ("batched", 3, 30, 1 / 300, "batched >= 300 designs/s at 3 x 30"),
     ("single", 3, 30, 5.0, "`vipopt check` < 5 s at 3 x 30"),
@@ -87,20 +97,44 @@ def _inputs(n, seed):
     return BatchInputs(k, c, rng.uniform(0.8, 1.5, n), 10 ** rng.uniform(-2.5, -1.5, n))
 
 
+def reduced_design(arrays, m):
+    """The sized design's reduced copy (:func:`vipopt.reduction.reduce_design`, default rule)."""
+    from vipopt.design import ModalReduction
+    from vipopt.reduction import reduce_design
+
+    design, _ = sized_design(arrays, m)
+    return reduce_design(design.replace(reduction=ModalReduction()))
+
+
+def _values(requirements):
+    return {r.name: (float(r.value) if math.isfinite(r.value) else None) for r in requirements}
+
+
 def _measure(path, arrays, m, args):
     design, _ = sized_design(arrays, m)
+    reduced = None
+    if path.endswith("_reduced"):
+        t0 = time.perf_counter()
+        reduced = reduced_design(arrays, m)
+        reduce_s = time.perf_counter() - t0
+        design = reduced.design
+        path = path[: -len("_reduced")]
     if path == "single":
         from vipopt.requirements import evaluate
 
         best, calls = math.inf, 0
         for _ in range(max(args.repeat, 1)):
             t0 = time.perf_counter()
-            evaluate(design)
+            ev = evaluate(design)
             best = min(best, time.perf_counter() - t0)
             calls += 1
             if best > 5.0:
                 break
-        return {"seconds": best, "calls": calls}
+        out = {"seconds": best, "calls": calls, "values": _values(ev.requirements), "feasible": bool(ev.feasible),
+               "passed": {r.name: bool(r.passed) for r in ev.requirements}}
+        if reduced is not None:
+            out.update(reduce_s=reduce_s, seconds_with_reduction=best + reduce_s)
+        return out
     if path == "batched":
         from vipopt.batch import evaluate_batch
 
@@ -125,9 +159,22 @@ def _measure(path, arrays, m, args):
     res = problem.solve()
     solve = time.perf_counter() - t0
     it = int(res.iterations)
-    return {"build_time_s": float(problem.build_time_s), "constructor_s": constructor, "solve_s": solve,
-            "iterations": it, "s_per_iteration": solve / it if it else None, "success": bool(res.success),
-            "objective": float(res.objective) if getattr(res, "objective", None) is not None else None}
+    out = {"build_time_s": float(problem.build_time_s), "constructor_s": constructor, "solve_s": solve,
+           "iterations": it, "s_per_iteration": solve / it if it else None, "success": bool(res.success),
+           "objective": float(res.objective) if getattr(res, "objective", None) is not None else None}
+    if reduced is not None and res.design is not None:  # the optimum, re-checked on the full model
+        from types import SimpleNamespace
+
+        from vipopt.reduction import lift_design, requirement_errors
+        from vipopt.requirements import evaluate
+
+        t0 = time.perf_counter()
+        full = evaluate(lift_design(reduced, res.design))
+        err = requirement_errors(SimpleNamespace(requirements=res.requirements, feasible=res.feasible), full)
+        out["verification"] = {k: err[k] for k in ("reduced_feasible", "full_feasible", "verdict_agrees",
+                                                   "max_relative_error", "max_relative_error_requirement")}
+        out["verification"]["wall_time_s"] = time.perf_counter() - t0
+    return out
 
 
 def _child(conn, path, arrays, m, args):
@@ -169,6 +216,48 @@ def slope(xs, ys):
     return float(np.polyfit(x, y, 1)[0])
 
 
+def verified_error(row):
+    """The reduced single path's requirement values against the full single path's."""
+    full, red = row.get("single", {}), row.get("single_reduced", {})
+    if red.get("status") == "same_as_full":
+        return {"max_relative_error": 0.0, "requirement": None, "verdict_agrees": True, "exact": True}
+    if full.get("status") != "ok" or red.get("status") != "ok":
+        return None
+    worst, name = 0.0, None
+    for k, vf in full["values"].items():
+        vr = red["values"].get(k)
+        if vf is None or vr is None:
+            if vf != vr:
+                worst, name = math.inf, k
+            continue
+        e = abs(vr - vf) / abs(vf) if vf else abs(vr - vf)
+        if e > worst:
+            worst, name = e, k
+    changed = [k for k in full["passed"] if full["passed"][k] != red["passed"].get(k)]
+    return {"max_relative_error": worst, "requirement": name, "verdict_agrees": full["feasible"] == red["feasible"],
+            "requirements_with_changed_verdict": changed}
+
+
+def ipopt_error(row):
+    r = row.get("ipopt_reduced", {})
+    if r.get("status") == "same_as_full":
+        return {"max_relative_error": 0.0, "requirement": None, "verdict_agrees": True, "exact": True}
+    v = r.get("verification") if r.get("status") == "ok" else None
+    return None if v is None else {"max_relative_error": v["max_relative_error"],
+                                   "requirement": v["max_relative_error_requirement"],
+                                   "verdict_agrees": v["verdict_agrees"]}
+
+
+def error_text(e):
+    if e is None:
+        return "-"
+    if e.get("exact"):
+        return "exact (no mode dropped)"
+    rel = e["max_relative_error"]
+    return (f"{rel:.1e} ({e['requirement']}), verdict " + ("agrees" if e["verdict_agrees"] else "CHANGES")
+            if rel is not None else "verdict " + ("agrees" if e["verdict_agrees"] else "CHANGES"))
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--cap", type=float, default=240.0, help="wall-clock cap per measurement, s (default 240)")
@@ -194,34 +283,56 @@ def main(argv=None):
         _, f = sized_design(arrays, m)
         row = {"model": f"{arrays} x {m}", "arrays": arrays, "modes_per_array": m, "modes": arrays * m,
                "flexible_states": flexible_states(arrays, m), "top_frequency_hz": float(f[-1])}
+        red = reduced_design(arrays, m)
+        sel = red.to_json_dict()
+        kept = sel["modes_reduced"]
+        row["reduction"] = {"modes_kept": kept, "kept_per_array": [a["kept"] for a in sel["arrays"]],
+                            "flexible_states": 2 * (kept + 6), "cutoff_hz": sel["cutoff_hz"],
+                            "band_max_hz": sel["band_max_hz"], "band_max_source": sel["band_max_source"],
+                            "estimated_relative_apparent_mass_error": max(
+                                sel["estimated_error_at_band_max"]["relative"].values())}
         for p in paths:
-            if over[p] is not None:
+            if p.endswith("_reduced") and not any(red.dropped):
+                row[p] = {"status": "same_as_full", "reason": "the reduction drops no mode"}
+            elif over[p] is not None:
                 row[p] = {"status": "skipped", "reason": f"over the cap at {over[p]}"}
             else:
                 row[p] = run_capped(p, arrays, m, args)
                 if row[p]["status"] == "over_cap":
                     over[p] = row["model"]
-            print(f"{row['model']:>8} {p:>8}: {json.dumps({k: v for k, v in row[p].items() if k != 'traceback'})}",
+            print(f"{row['model']:>8} {p:>8}: {json.dumps({k: v for k, v in row[p].items() if k not in ('traceback', 'values', 'passed')})}",
                   flush=True)
+        row["verified_error"] = verified_error(row)
         rows.append(row)
     total = time.perf_counter() - t_start
     load_after = os.getloadavg()
 
     def val(row, p, key):
         r = row.get(p, {})
+        if r.get("status") == "same_as_full":
+            r = row.get(p[: -len("_reduced")], {})
         return r.get(key) if r.get("status") == "ok" else None
 
+    def ms(row, p):
+        v = val(row, p, "ms_per_design")
+        return None if v is None else 1e-3 * v
+
     states = [r["flexible_states"] for r in rows]
-    series = {
-        "single path (s per design)": [val(r, "single", "seconds") for r in rows],
-        "batched path (s per design)": [None if val(r, "batched", "ms_per_design") is None
-                                        else 1e-3 * val(r, "batched", "ms_per_design") for r in rows],
-        "IPOPT constructor (s)": [val(r, "ipopt", "constructor_s") for r in rows],
-        "IPOPT solve (s)": [val(r, "ipopt", "solve_s") for r in rows],
-        "IPOPT s per iteration": [val(r, "ipopt", "s_per_iteration") for r in rows],
-    }
-    slopes = {k: slope(states, v) for k, v in series.items()}
-    top = {k: slope(states[-4:], v[-4:]) for k, v in series.items()}
+    series = {}
+    for suffix, label in (("", "full"), ("_reduced", "reduced")):
+        series.update({
+            f"single path, {label} (s per design)": [val(r, "single" + suffix, "seconds") for r in rows],
+            f"batched path, {label} (s per design)": [ms(r, "batched" + suffix) for r in rows],
+            f"IPOPT solve, {label} (s)": [val(r, "ipopt" + suffix, "solve_s") for r in rows],
+            f"IPOPT s per iteration, {label}": [val(r, "ipopt" + suffix, "s_per_iteration") for r in rows],
+        })
+    states_red = [r["reduction"]["flexible_states"] for r in rows]
+
+    def xs(k):  # a reduced series' slope is against the reduced model's own states
+        return states_red if ", reduced" in k else states
+
+    slopes = {k: slope(xs(k), v) for k, v in series.items()}
+    top = {k: slope(xs(k)[-4:], v[-4:]) for k, v in series.items()}
     report = {"machine": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version(),
               "numpy": np.__version__, "load_average_before": load_before, "load_average_after": load_after,
               "cap_s": args.cap, "designs": args.designs, "repeat": args.repeat, "total_wall_s": total,
@@ -244,6 +355,8 @@ def main(argv=None):
             return f"not measured (over {args.cap:.0f} s at {over[p]})"
         if r.get("status") == "error":
             return f"crashed: {r['error'][:80]}"
+        if r.get("status") == "same_as_full":
+            return "= full"
         return "-"
 
     lines = ["# Benchmark: cost against the array model's size", "",
@@ -267,8 +380,27 @@ def main(argv=None):
                      f"{cell(r, 'ipopt', 'constructor_s', '{:.1f}')} | {cell(r, 'ipopt', 'build_time_s', '{:.1f}')} | "
                      f"{cell(r, 'ipopt', 'solve_s', '{:.1f}')} | {cell(r, 'ipopt', 'iterations', '{:d}')} | "
                      f"{cell(r, 'ipopt', 's_per_iteration', '{:.2f}')} |")
+    lines += ["", "Reduced model (`[reduction]` defaults: keep modes below 2 x band_max_hz, band_max_hz the "
+              "isolator's highest suspension mode with the arrays rigid, plus modes above with participation "
+              ">= 0.01; \"= full\" where no mode is dropped). Verified error: the reduced single path's "
+              "requirement values against the full single path's (largest relative error, its requirement, "
+              "whether the verdict agrees); IPOPT: its optimum lifted to the full model and evaluated there.", "",
+              "| model | modes kept | states | single (s) | batched (ms/design) | IPOPT solve (s) | iterations | "
+              "s/iteration | estimated error (apparent mass, at band edge) | verified error, single | "
+              "verified error, IPOPT optimum |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        red = r["reduction"]
+        lines.append(f"| {r['model']} | {red['modes_kept']} of {r['modes']} | {red['flexible_states']} | "
+                     f"{cell(r, 'single_reduced', 'seconds', '{:.2f}')} | "
+                     f"{cell(r, 'batched_reduced', 'ms_per_design', '{:.2f}')} | "
+                     f"{cell(r, 'ipopt_reduced', 'solve_s', '{:.1f}')} | {cell(r, 'ipopt_reduced', 'iterations', '{:d}')} | "
+                     f"{cell(r, 'ipopt_reduced', 's_per_iteration', '{:.2f}')} | "
+                     f"{red['estimated_relative_apparent_mass_error']:.1e} | {error_text(r['verified_error'])} | "
+                     f"{error_text(ipopt_error(r))} |")
     lines += ["", "Log-log slope p of cost ~ states^p (least squares over the measured sizes; "
-              "in brackets over the largest four sizes where measured):", ""]
+              "in brackets over the largest four sizes where measured; a reduced series against the reduced "
+              "model's own states):", ""]
     for k in series:
         s, t = slopes[k], top[k]
         lines.append(f"- {k}: " + ("-" if s is None else f"{s:.2f}") + ("" if t is None else f" ({t:.2f})"))
@@ -277,13 +409,16 @@ def main(argv=None):
         r = next((x for x in rows if x["arrays"] == a and x["modes_per_array"] == m), None)
         if r is None:
             continue
-        if p == "batched":
-            v = val(r, "batched", "ms_per_design")
-            v = None if v is None else 1e-3 * v
-        else:
-            v = val(r, "single", "seconds")
-        got = "not measured" if v is None else (f"{1e3 * v:.2f} ms/design" if p == "batched" else f"{v:.1f} s")
-        lines.append(f"- {label}: {got}" + ("" if v is None else f" ({v / goal:.1f}x the goal)"))
+        parts = []
+        for suffix, name in (("", "full"), ("_reduced", "reduced")):
+            v = ms(r, p + suffix) if p == "batched" else val(r, p + suffix, "seconds")
+            got = "not measured" if v is None else (f"{1e3 * v:.2f} ms/design" if p == "batched" else f"{v:.1f} s")
+            parts.append(f"{name} {got}" + ("" if v is None else f" ({v / goal:.2f}x the goal, "
+                                                                 f"{'met' if v <= goal else 'not met'})"))
+        lines.append(f"- {label}: " + "; ".join(parts))
+    lines += ["", "`vipopt check` of a design with `[reduction]` runs the reduced evaluation and then the full one "
+              "(the re-check), so it costs the two single-path figures together; the reduced figure alone is what a "
+              "study pays per evaluation before its final re-check."]
     lines.append("")
     (out / "bench_model_size.md").write_text("\n".join(lines))
     print("\n".join(lines))
@@ -296,11 +431,15 @@ def plot(path, states, series, rows, cap):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7.5, 5))
-    for (name, ys), mk in zip(series.items(), "osD^v"):
+    fig, ax = plt.subplots(figsize=(8.5, 5.5))
+    colours = {"single": "C0", "batched": "C1", "IPOPT solve": "C2", "IPOPT s per": "C3"}
+    for name, ys in series.items():
+        reduced = ", reduced" in name
+        colour = next(c for k, c in colours.items() if name.startswith(k))
         pts = [(x, y) for x, y in zip(states, ys) if y is not None]
         if pts:
-            ax.plot(*zip(*pts), marker=mk, label=name)
+            ax.plot(*zip(*pts), marker="o", color=colour, ls="--" if reduced else "-",
+                    mfc="none" if reduced else colour, label=name)
     for p, a, m, goal, label in GOALS:
         x = next((r["flexible_states"] for r in rows if r["arrays"] == a and r["modes_per_array"] == m), None)
         if x is None:
@@ -311,9 +450,9 @@ def plot(path, states, series, rows, cap):
     ax.annotate(f"cap {cap:.0f} s", (states[0], cap * 1.1), fontsize=7, color="grey")
     ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.set_xlabel("flexible states (2 x (array modes + 6))")
+    ax.set_xlabel("flexible states of the full model (2 x (array modes + 6)); reduced: dashed, at its full model")
     ax.set_ylabel("wall time (s)")
-    ax.set_title("vipopt cost against the array model's size")
+    ax.set_title("vipopt cost against the array model's size, full and reduced")
     ax.legend(fontsize=7, loc="upper left")
     ax.grid(True, which="both", alpha=0.3)
     fig.tight_layout()

@@ -99,11 +99,14 @@ def _cmd_evaluate(args):
     ev = evaluate(design, model)
     participation = design_participation(design)
     labels, share = mode_labels(model)
+    reduction = _reduction_check(design, ev)[2:] if design.reduction is not None else None
     if args.json:
         out = ev.to_json_dict()
         out["mode_kinds"] = labels
         out["strut_model"] = design.struts.model
         out["array_participation"] = [p.to_json_dict() for p in participation]
+        if reduction is not None:
+            out["reduction"] = reduction[0]
         print(json.dumps(jsonable(out), indent=2, allow_nan=False))
         return 0
     print("modes: 6 rigid-body modes at 0 Hz, then the coupled flexible modes")
@@ -125,6 +128,8 @@ def _cmd_evaluate(args):
     if participation:
         print("\n" + _participation_text(participation))
     print("\n" + _table(ev))
+    if reduction is not None:
+        print("\n" + "\n".join(reduction[1]))
     return 0
 
 
@@ -161,11 +166,46 @@ def _setup_evaluate(p):
     p.add_argument("--json", action="store_true", help="print one JSON object (infinite values as null)")
 
 
+def _reduction_check(design, ev_full=None):
+    """For a design with [reduction]: the reduced model's evaluation, its check on the full model
+    (:func:`vipopt.reduction.requirement_errors`), the selection, and the lines that report them."""
+    from .reduction import reduce_design, requirement_errors
+    from .requirements import evaluate
+
+    reduced = reduce_design(design)
+    ev_red = evaluate(reduced.design)
+    ev_full = evaluate(design) if ev_full is None else ev_full
+    errors = requirement_errors(ev_red, ev_full)
+
+    def num(v):
+        return "-" if v is None else _fmt(v)
+
+    sel = reduced.to_json_dict()
+    lines = [f"reduction: {sel['modes_reduced']} of {sel['modes_full']} array modes kept (below {sel['cutoff_hz']:.4g} Hz "
+             f"= {sel['cutoff_factor']:g} x {sel['band_max_hz']:.4g} Hz, {sel['band_max_source']}; above it "
+             f"participation >= {sel['min_participation']:g})",
+             f"re-checked on the full model: verdict {'agrees' if errors['verdict_agrees'] else 'CHANGES'} "
+             f"(reduced {'feasible' if errors['reduced_feasible'] else 'NOT feasible'}, full "
+             f"{'feasible' if errors['full_feasible'] else 'NOT feasible'})",
+             f"  {'requirement':<28} {'reduced':>12} {'full':>12} {'abs error':>10} {'rel error':>10}"]
+    for r in errors["requirements"]:
+        lines.append(f"  {r['requirement']:<28} {num(r['reduced']):>12} {num(r['full']):>12} "
+                     f"{num(r['absolute_error']):>10} {num(r['relative_error']):>10}"
+                     + ("  verdict changes" if r["reduced_pass"] != r["full_pass"] else ""))
+    return ev_red, ev_full, {"applied": any(reduced.dropped), **sel, "verification": errors}, lines
+
+
 def _cmd_check(args):
     from .design_io import load_design
     from .requirements import evaluate
 
-    ev = evaluate(load_design(args.design))
+    design = load_design(args.design)
+    if design.reduction is not None:
+        ev_red, ev, _, lines = _reduction_check(design)
+        print(_table(ev_red))
+        print("\n" + "\n".join(lines))
+        return 0 if ev.feasible else 1
+    ev = evaluate(design)
     print(_table(ev))
     return 0 if ev.feasible else 1
 

@@ -40,6 +40,7 @@ __all__ = [
     "Requirements",
     "CmgCluster",
     "Disturbance",
+    "ModalReduction",
     "Design",
     "DIRECTIONS",
     "AXES",
@@ -629,6 +630,52 @@ class Requirements:
                             "lines of sight it limits)", "none", described=True)
 
 
+@dataclass(frozen=True)
+class ModalReduction:
+    """Modal truncation of the array modes, chosen per band (``[reduction]``).
+
+    An array keeps every mode below ``cutoff_factor`` times the highest frequency that matters
+    (``band_max_hz``), every mode above it whose effective mass or inertia is at least
+    ``min_participation`` of the array's (:func:`vipopt.arrays.modal_participation`), and always
+    its lowest mode; the rest move rigidly with the bus (their mass stays in the bus's rigid mass).
+    Studies run on the reduced model and re-check their reported result on the full one
+    (:mod:`vipopt.reduction`; docs/model.md, "Modal truncation of the arrays").
+
+    Attributes
+    ----------
+    band_max_hz : float or None
+        The highest frequency at which the requirements are decided (Hz). None: the larger of the
+        torque band's top and the isolator's highest suspension frequency (arrays rigid), and of
+        the rotor harmonics' top frequency when a jitter requirement is set.
+    cutoff_factor : float
+        Modes below ``cutoff_factor * band_max_hz`` are kept (at least 1).
+    min_participation : float
+        A mode above the cutoff is kept when its largest effective-mass or effective-inertia
+        fraction of its array reaches this (0 keeps every mode, above 1 none).
+    verify_points : int
+        Sweep points re-checked on the full model (those nearest a change of verdict).
+    """
+
+    band_max_hz: float | None = None
+    cutoff_factor: float = 2.0
+    min_participation: float = 0.01
+    verify_points: int = 8
+
+    def __post_init__(self):
+        s = "reduction"
+        if self.band_max_hz is not None:
+            _number(self, s, "band_max_hz", "positive", maximum=1e5)
+        _number(self, s, "cutoff_factor", maximum=1e3)
+        if not self.cutoff_factor >= 1.0:
+            schema.fail(_key(s, "cutoff_factor"), "a factor of at least 1 (modes below cutoff_factor x band_max_hz "
+                        "are kept)", self.cutoff_factor)
+        _number(self, s, "min_participation", "nonnegative")
+        n = self.verify_points
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 1 <= n <= 10_000:
+            schema.fail(_key(s, "verify_points"), "a whole number of points from 1 to 10000", n)
+        _set(self, "verify_points", int(n))
+
+
 # CMG cluster defaults (see CmgCluster). The paper gives only the CMG mass (19 kg) and the rotor
 # speed (6000 rpm); the rest are typical values for a CMG of that class, argued in the docstring.
 CMG_COUNT = 4
@@ -815,7 +862,9 @@ class Design:
     """A complete design: every physical input of the model.
 
     ``disturbance`` (the rotors' harmonics over their speed range, :mod:`vipopt.disturbance`) is
-    optional; without it there is no jitter analysis.
+    optional; without it there is no jitter analysis. ``reduction`` (:class:`ModalReduction`) is
+    optional too: it asks studies to run on a modally truncated copy (:mod:`vipopt.reduction`);
+    the design itself, and every analysis of it, stays the full model.
 
     On construction each section has checked its own values; the design then checks what spans
     sections: a positive definite mass matrix (the arrays' modal momentum within the bus) and
@@ -831,8 +880,12 @@ class Design:
     requirements: Requirements = field(default_factory=Requirements)
     cmg: CmgCluster = field(default_factory=CmgCluster)
     disturbance: Disturbance | None = None
+    reduction: ModalReduction | None = None
 
     def __post_init__(self):
+        if self.reduction is not None and not isinstance(self.reduction, ModalReduction):
+            schema.fail("[reduction]", "a vipopt.design.ModalReduction", type(self.reduction).__name__,
+                        described=True)
         if not isinstance(self.arrays, tuple):
             _set(self, "arrays", tuple(self.arrays))
         for limit in ("max_jitter_rad_s", "max_line_of_sight_jitter_rad"):

@@ -4,7 +4,8 @@ Every physical input of the model lives in a design file. Keys are SI with a uni
 (``mass_kg``, ``stiffness_n_per_m``). Sections ``[struts]``, ``[payload]``, ``[bus]``,
 ``[[arrays]]`` (or ``arrays = []`` for none), ``[controller]`` and ``[requirements]`` must all be
 present; ``[cmg]`` (the CMG cluster of the time-domain simulation) is optional and takes
-:class:`~vipopt.design.CmgCluster`'s defaults when left out. A key left out takes the default
+:class:`~vipopt.design.CmgCluster`'s defaults when left out, as are ``[disturbance]`` and
+``[reduction]`` (modal truncation of the array modes, :class:`~vipopt.design.ModalReduction`). A key left out takes the default
 of :mod:`vipopt.design`.
 
 Unknown keys are refused with the list of allowed keys, and a key that differs from an allowed
@@ -32,6 +33,7 @@ from .design import (
     Controller,
     Design,
     Disturbance,
+    ModalReduction,
     Payload,
     Requirements,
     SolarArray,
@@ -143,10 +145,16 @@ SCHEMA = {
         Field("broadband_shape_gain_sq", "any"),
         Field("pointing_window_s", "number"),
     ),
+    "reduction": (
+        Field("band_max_hz", "number"),
+        Field("cutoff_factor", "number"),
+        Field("min_participation", "number"),
+        Field("verify_points", "int"),
+    ),
 }
 SECTIONS = tuple(SCHEMA)
 #: Sections that may be left out of a design file; they then take their defaults.
-OPTIONAL_SECTIONS = ("cmg", "disturbance")
+OPTIONAL_SECTIONS = ("cmg", "disturbance", "reduction")
 
 _MODAL_MATRICES = ("modal_momentum_sqrt_kg", "modal_angular_momentum_sqrt_kg_m")
 _JOINT_LISTS = ("upper_joints_m", "lower_joints_m")
@@ -304,9 +312,10 @@ def design_from_dict(data, source="<design>"):
     requirements = section(Requirements, "requirements")
     cmg = section(CmgCluster, "cmg", {"CMG": CMG_COUNT}) if "cmg" in data else base.cmg
     disturbance = _disturbance(data["disturbance"], source) if "disturbance" in data else None
+    reduction = section(ModalReduction, "reduction") if "reduction" in data else None
     return _build(Design, {"struts": struts, "payload": payload, "bus": bus, "arrays": arrays,
                            "controller": controller, "requirements": requirements, "cmg": cmg,
-                           "disturbance": disturbance}, source)
+                           "disturbance": disturbance, "reduction": reduction}, source)
 
 
 def _disturbance(data, source):
@@ -397,7 +406,7 @@ def design_to_toml(design, header=""):
                 continue
             out.append(f"{f.name} = {_toml_value(value)}")
         out.append("")
-    for section in ("controller", "requirements", "cmg", "disturbance"):
+    for section in ("controller", "requirements", "cmg", "disturbance", "reduction"):
         obj = getattr(design, section)
         if obj is None:
             continue

@@ -17,6 +17,7 @@ wall time) and summary.md.
 
 from __future__ import annotations
 
+import dataclasses
 import platform
 import re
 import shutil
@@ -121,6 +122,23 @@ def _close_figures():
         sys.modules["matplotlib.pyplot"].close("all")
 
 
+def _reduced(study):
+    """The reduced design a study runs on (None: the full one) and run.json's ``reduction`` entry."""
+    if study.design.reduction is None:
+        return None, None
+    from ..reduction import reduce_design
+    from .verify import unsupported
+
+    why = unsupported(study)
+    if why is not None:
+        return None, {"applied": False, "reason": why + "; the study ran on the full model"}
+    reduced = reduce_design(study.design)
+    if not any(reduced.dropped):
+        return None, {"applied": False, "reason": "no mode dropped; the study ran on the full model",
+                      **reduced.to_json_dict()}
+    return reduced, {"applied": True, **reduced.to_json_dict()}
+
+
 def run_study(study, results_root="results", quiet=False):
     """Run a study and write ``results_root/<name>/``.
 
@@ -132,7 +150,18 @@ def run_study(study, results_root="results", quiet=False):
     spec = KINDS[study.kind]
     start = time.perf_counter()
     with results_directory(results_root, study.name) as out:
-        info = spec.run(study, out, quiet) or {}
+        reduced, reduction = _reduced(study)
+        info = spec.run(study if reduced is None else dataclasses.replace(study, design=reduced.design), out,
+                        quiet) or {}
+        if reduced is not None:
+            from .verify import VERIFIERS
+
+            t0 = time.perf_counter()
+            check, final = VERIFIERS[study.kind](study, reduced, out, info)
+            reduction["verification"] = {**check, "wall_time_s": time.perf_counter() - t0}
+            if final is not None:
+                reduction["reduced_model_verdict"] = info.get("verdict")
+                info["verdict"] = final
         shutil.copyfile(study.path, out / study.path.name)
         shutil.copyfile(study.design_path, out / ("design_" + study.design_path.name))
         run = {
@@ -146,6 +175,8 @@ def run_study(study, results_root="results", quiet=False):
             "numpy": np.__version__,
         }
         run.update(info)
+        if reduction is not None:
+            run["reduction"] = reduction
         run["nonfinite_cells"] = nonfinite_cells(out)
         write_json(run, out / "run.json")
     _close_figures()
