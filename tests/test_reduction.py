@@ -9,6 +9,7 @@ a dropped mode's error well below its frequency.
 import dataclasses
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -205,6 +206,7 @@ def test_check_reports_the_recheck_and_exits_by_the_full_model(tmp_path, capsys)
     assert "reduction: 3 of 9 array modes kept" in out and "re-checked on the full model: verdict agrees" in out
 
 
+@pytest.mark.slow
 def test_evaluate_study_records_the_recheck_in_run_json(tmp_path):
     from vipopt.studies.spec import load_study, run_study
 
@@ -243,3 +245,38 @@ def test_reduction_section_round_trips_through_show(tmp_path):
     assert load_design(p).reduction == d.reduction
     with pytest.raises(DesignError):
         ModalReduction(cutoff_factor=math.nan)
+
+
+def _study(tmp_path, design, kind, body):
+    p = tmp_path / f"{kind}.toml"
+    p.write_text(f'[study]\nkind = "{kind}"\ndesign = "{design.name}"\nname = "{kind}"\n[{kind}]\n{body}\n')
+    return p
+
+
+def test_sweep_and_boundary_record_their_recheck(tmp_path):
+    # 3 arrays x 8 modes (1.02 ... 27 Hz), band edge 3 Hz: the modes above 6 Hz are dropped
+    from vipopt.studies.spec import load_study, run_study
+
+    text = (Path(__file__).resolve().parents[1] / "studies" / "paper_design.toml").read_text()
+    f = [1.02 * 1.6 ** k for k in range(8)]
+    text = (text.replace("frequencies_hz = [1.02, 4.86, 6.35]", f"frequencies_hz = {f}")
+            .replace("damping_ratio = [0.007, 0.007, 0.007]", "damping_ratio = 0.007"))
+    text = "\n".join(line for line in text.splitlines() if not line.startswith("mode_kinds"))
+    design = tmp_path / "d.toml"
+    design.write_text(text + "\n[reduction]\nband_max_hz = 3.0\nverify_points = 3\n")
+    sw = _study(tmp_path, design, "sweep", 'x = { parameter = "strut_damping_n_s_per_m", min = 200.0, '
+                'max = 3000.0, points = 6 }\nworkers = 1')
+    bd = _study(tmp_path, design, "boundary", 'along = { parameter = "array_fundamental_hz", min = 0.5, max = 2.0, '
+                'points = 2 }\nsearch = { parameter = "strut_damping_n_s_per_m", min = 100.0, max = 5000.0 }\n'
+                'requirement = "gain_margin"\nfind = "min"\nscan_points = 6\nworkers = 1')
+    run = json.loads((run_study(load_study(sw), tmp_path / "r", quiet=True) / "run.json").read_text())
+    v = run["reduction"]["verification"]
+    assert run["reduction"]["modes_reduced"] == 18 and len(v["points"]) == 3
+    assert v["verdicts_changed"] == 0 and 0 < v["max_relative_error"] < 1e-2
+    run = json.loads((run_study(load_study(bd), tmp_path / "r", quiet=True) / "run.json").read_text())
+    v = run["reduction"]["verification"]
+    assert v["boundaries_checked"] == 2 and v["boundaries_bracketed_on_full_model"] == 2
+    for p in v["points"]:
+        lo, hi = p["full_bracket"]
+        assert lo < hi and p["full_holds_at_bracket_ends" if "full_holds_at_bracket_ends" in p else
+                              "full_holds_at_high"] in ([False, True], True)

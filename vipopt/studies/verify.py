@@ -51,9 +51,20 @@ def _closeness(table, requirements):
     ok = (table["status"] == "ok").to_numpy()
     for q in reqs:
         limit = abs(q.limit)
-        s = table[q.slack_column].to_numpy(float) / (limit if limit > 0 else 1.0)
+        if not limit > 0:  # a zero limit (the spectral abscissa) has no scale to be near it by
+            continue
+        s = table[q.slack_column].to_numpy(float) / limit
         rel = np.fmin(rel, np.where(ok, np.abs(s), np.inf))
     return rel
+
+
+def _limiting_slack(table, selected):
+    """The smallest slack over its limit of the selected requirements, per row (raw slack for a zero limit)."""
+    out = np.full(len(table), np.inf)
+    for q in selected:
+        limit = abs(q.limit)
+        out = np.fmin(out, table[q.slack_column].to_numpy(float) / (limit if limit > 0 else 1.0))
+    return out
 
 
 def verify_sweep(study, reduced, out, info):
@@ -116,22 +127,61 @@ def verify_boundary(study, reduced, out, info):
     h_red, h_full = holds(red_t), holds(full_t)
     k = len(a)
     reported = found[f"boundary_{search}"].to_numpy(float)
-    at_lo = np.isclose(reported, lo, rtol=0, atol=0)  # the reported value is the feasible end of the bracket
-    rows, points = table_errors(red_t, full_t, reduced.full.requirements), []
-    confirmed = 0
-    for i in range(k):
-        ok = h_full[i] != h_full[i + k] and h_full[i] == h_red[i] and h_full[i + k] == h_red[i + k]
-        confirmed += bool(ok)
+    at_lo = reported == lo  # the reported value is the feasible end of the bracket
+    rows = table_errors(red_t, full_t, reduced.full.requirements)
+    # Where the full model's verdict does not change across the bracket, its boundary moved out of
+    # it. First-order estimate: the full model's limiting slack at the reported end, over the
+    # reduced model's slope of that slack across the bracket; then the full verdict is checked on
+    # both sides of the estimate, d = max(|estimate - reported|, rtol |reported|) away.
+    s_red, s_full = _limiting_slack(red_t, sel), _limiting_slack(full_t, sel)
+    est = reported.copy()
+    moved = [i for i in range(k) if h_full[i] == h_full[i + k]]
+    for i in moved:
         j = i if at_lo[i] else i + k
-        points.append({along: float(a[i]), "bracket_low": float(lo[i]), "bracket_high": float(hi[i]),
-                       "full_holds_at_low": bool(h_full[i]), "full_holds_at_high": bool(h_full[i + k]),
-                       "boundary_confirmed": bool(ok), "at_reported_value": rows[j]})
+        g = (s_red[i + k] - s_red[i]) / (hi[i] - lo[i])
+        if np.isfinite(g) and g != 0 and np.isfinite(s_full[j]):
+            est[i] = reported[i] - s_full[j] / g
+    d = np.maximum(np.abs(est - reported), o["rtol"] * np.abs(reported))
+    side = {}
+    if moved:
+        idx = np.array(moved)
+        extra = np.column_stack([np.concatenate([a[idx], a[idx]]),
+                                 np.concatenate([est[idx] - d[idx], est[idx] + d[idx]])])
+        t = evaluate_points(reduced.full.replace(reduction=None), [along, search], extra, str(study.path),
+                            o["backend"], o["workers"], o["scheduler_address"], o["chunk"], quiet=True)
+        h = holds(t)
+        side = {int(i): (bool(h[n]), bool(h[n + len(idx)])) for n, i in enumerate(idx)}
+    points, confirmed = [], 0
+    for i in range(k):
+        j = i if at_lo[i] else i + k
+        p = {along: float(a[i]), "bracket_low": float(lo[i]), "bracket_high": float(hi[i]),
+             "reported": float(reported[i]), "full_holds_at_low": bool(h_full[i]),
+             "full_holds_at_high": bool(h_full[i + k]), "at_reported_value": rows[j]}
+        if i in side:
+            p["full_boundary_estimate"] = float(est[i])
+            p["full_bracket"] = [float(est[i] - d[i]), float(est[i] + d[i])]
+            p["full_holds_at_bracket_ends"] = list(side[i])
+            ok = side[i][0] != side[i][1]
+            p["boundary_relative_error"] = float(abs(reported[i] - est[i]) / abs(est[i])) if ok else None
+        else:
+            ok = True
+            p["full_bracket"] = [float(lo[i]), float(hi[i])]
+            p["boundary_relative_error"] = 0.0
+        p["full_boundary_bracketed"] = bool(ok)
+        confirmed += bool(ok)
+        points.append(p)
     worst, worst_name = _worst(rows)
-    result = {"checked": f"both bracket ends of {k} boundary points", "boundaries_confirmed": confirmed,
-              "boundaries_checked": k, "max_relative_error": worst, "max_relative_error_requirement": worst_name,
-              "points": points}
+    shifts = [p["boundary_relative_error"] for p in points if p["boundary_relative_error"] is not None]
+    result = {"checked": f"both bracket ends of {k} boundary points (and both sides of the estimated full-model "
+                         f"boundary where it left the bracket)",
+              "boundaries_bracketed_on_full_model": confirmed, "boundaries_checked": k,
+              "boundaries_in_reported_bracket": k - len(moved),
+              "max_boundary_relative_error": max(shifts) if shifts else None,
+              "max_relative_error": worst, "max_relative_error_requirement": worst_name, "points": points}
     text = info.get("verdict", {}).get("text", "")
-    return result, verdict(f"{text} (reduced model; {confirmed} of {k} brackets confirmed on the full model)",
+    shift = "" if not shifts else f", boundary moved by at most {max(shifts):.2g} relative"
+    return result, verdict(f"{text} (reduced model; {k - len(moved)} of {k} brackets hold on the full model, "
+                           f"{confirmed} of {k} bracketed after the re-check{shift})",
                            info.get("verdict", {}).get("feasible"))
 
 
