@@ -30,6 +30,8 @@ the single path, not in the others) wherever it drops a mode; where it drops non
 model. Its error is verified, not estimated: the reduced single path's requirement values against
 the full single path's (largest relative error and whether the verdict agrees), and the reduced
 IPOPT optimum lifted back to the full model and evaluated there (:func:`vipopt.reduction.lift_design`).
+Two sizes whose reduced models are identical (3 x 24 and 3 x 30 keep the same 15 modes per array,
+1 x 100 and 1 x 200 the same 58) share one IPOPT measurement, recorded as such.
 
 Every measurement runs in a child with a wall-clock cap: a child over the cap is killed and the
 measurement, and that path at every larger size, is recorded as "not measured (over S s)". A
@@ -135,6 +137,19 @@ def _measure(path, arrays, m, args):
         if reduced is not None:
             out.update(reduce_s=reduce_s, seconds_with_reduction=best + reduce_s)
         return out
+    if path == "ipopt_verify":  # an optimum found on an identical reduced model, re-checked on this full model
+        from vipopt.reduction import lift_design, requirement_errors
+        from vipopt.requirements import evaluate
+
+        v = args.point
+        point = design.with_struts(v["strut_stiffness_n_per_m"], v["strut_damping_n_s_per_m"]).with_arrays(
+            damping_ratio=float(np.ravel(v["array_damping_ratio"])[0]))
+        t0 = time.perf_counter()
+        err = requirement_errors(evaluate(point), evaluate(lift_design(reduced, point)))
+        out = {k: err[k] for k in ("reduced_feasible", "full_feasible", "verdict_agrees", "max_relative_error",
+                                   "max_relative_error_requirement")}
+        out["wall_time_s"] = time.perf_counter() - t0
+        return out
     if path == "batched":
         from vipopt.batch import evaluate_batch
 
@@ -162,6 +177,7 @@ def _measure(path, arrays, m, args):
     out = {"build_time_s": float(problem.build_time_s), "constructor_s": constructor, "solve_s": solve,
            "iterations": it, "s_per_iteration": solve / it if it else None, "success": bool(res.success),
            "objective": float(res.objective) if getattr(res, "objective", None) is not None else None}
+    out["values"] = {k: np.asarray(v, float).tolist() for k, v in res.values.items()}
     if reduced is not None and res.design is not None:  # the optimum, re-checked on the full model
         from types import SimpleNamespace
 
@@ -278,7 +294,7 @@ def main(argv=None):
     sizes = sorted(chosen, key=lambda s: flexible_states(*s))
     load_before = os.getloadavg()
     t_start = time.perf_counter()
-    rows, over = [], {p: None for p in paths}
+    rows, over, solved = [], {p: None for p in paths}, {}
     for arrays, m in sizes:
         _, f = sized_design(arrays, m)
         row = {"model": f"{arrays} x {m}", "arrays": arrays, "modes_per_array": m, "modes": arrays * m,
@@ -291,9 +307,19 @@ def main(argv=None):
                             "band_max_hz": sel["band_max_hz"], "band_max_source": sel["band_max_source"],
                             "estimated_relative_apparent_mass_error": max(
                                 sel["estimated_error_at_band_max"]["relative"].values())}
+        key = tuple((tuple(a.frequencies_hz), a.modal_momentum_sqrt_kg.tobytes(),
+                     a.modal_angular_momentum_sqrt_kg_m.tobytes()) for a in red.design.arrays)
         for p in paths:
             if p.endswith("_reduced") and not any(red.dropped):
                 row[p] = {"status": "same_as_full", "reason": "the reduction drops no mode"}
+            elif p == "ipopt_reduced" and key in solved:  # the same reduced model: one IPOPT run serves both
+                prev = solved[key]
+                check = run_capped("ipopt_verify_reduced", arrays, m, argparse.Namespace(**{**vars(args),
+                                                                                          "point": prev[p]["values"]}))
+                row[p] = {**prev[p], "same_reduced_model_as": prev["model"],
+                          "verification": ({k: v for k, v in check.items() if k not in ("status", "wall_s")}
+                                           if check["status"] == "ok" else None),
+                          "verification_status": check["status"]}
             elif over[p] is not None:
                 row[p] = {"status": "skipped", "reason": f"over the cap at {over[p]}"}
             else:
@@ -303,6 +329,8 @@ def main(argv=None):
             print(f"{row['model']:>8} {p:>8}: {json.dumps({k: v for k, v in row[p].items() if k not in ('traceback', 'values', 'passed')})}",
                   flush=True)
         row["verified_error"] = verified_error(row)
+        if any(red.dropped) and row.get("ipopt_reduced", {}).get("status") == "ok":
+            solved.setdefault(key, row)
         rows.append(row)
     total = time.perf_counter() - t_start
     load_after = os.getloadavg()
