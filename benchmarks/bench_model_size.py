@@ -286,6 +286,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
 
     import vipopt.batch  # noqa: F401  (imported once here, inherited by the forked children)
+    from vipopt.arrays import array_modal_matrices
     import vipopt.optimize  # noqa: F401
     import vipopt.requirements  # noqa: F401
 
@@ -307,8 +308,8 @@ def main(argv=None):
                             "band_max_hz": sel["band_max_hz"], "band_max_source": sel["band_max_source"],
                             "estimated_relative_apparent_mass_error": max(
                                 sel["estimated_error_at_band_max"]["relative"].values())}
-        key = tuple((tuple(a.frequencies_hz), a.modal_momentum_sqrt_kg.tobytes(),
-                     a.modal_angular_momentum_sqrt_kg_m.tobytes()) for a in red.design.arrays)
+        key = tuple((tuple(a.frequencies_hz), *(x.tobytes() for x in array_modal_matrices(a)))
+                    for a in red.design.arrays)
         for p in paths:
             if p.endswith("_reduced") and not any(red.dropped):
                 row[p] = {"status": "same_as_full", "reason": "the reduction drops no mode"}
