@@ -280,3 +280,27 @@ def test_sweep_and_boundary_record_their_recheck(tmp_path):
         lo, hi = p["full_bracket"]
         assert lo < hi and p["full_holds_at_bracket_ends" if "full_holds_at_bracket_ends" in p else
                               "full_holds_at_high"] in ([False, True], True)
+
+
+def test_design_files_of_an_optimum_are_rechecked_on_the_full_model(tmp_path):
+    # what the optimize and pareto kinds leave behind, without running IPOPT: a reduced point's file
+    from types import SimpleNamespace
+
+    from vipopt.design_io import design_to_toml
+    from vipopt.studies.verify import verify_design_files
+
+    d = _many_mode_design(6, ModalReduction(band_max_hz=2.0, min_participation=1.1))
+    red = reduce_design(d)
+    point = red.design.with_struts(1.2e5, 900.0).with_arrays(damping_ratio=0.01)
+    (tmp_path / "optimum_design.toml").write_text(design_to_toml(point))
+    info = {"verdict": {"text": "optimum feasible", "feasible": True}}
+    result, final = verify_design_files(SimpleNamespace(kind="optimize"), red, tmp_path, info)
+    row = result["designs"][0]
+    full = evaluate(lift_design(red, point))
+    assert row["full_feasible"] == full.feasible and final["feasible"] == (full.feasible and True)
+    lifted = (tmp_path / row["full_model_file"])
+    from vipopt.design_io import load_design
+    again = load_design(lifted)
+    assert [a.mode_count for a in again.arrays] == [6, 6, 6]
+    assert {r["requirement"]: r["full"] for r in row["requirements"]}["isolation_rz"] == pytest.approx(
+        next(r.value for r in full.requirements if r.name == "isolation_rz"), rel=1e-12)

@@ -12,7 +12,9 @@ full model and the error written into run.json (``reduction.verification``):
   change between them on the full model too) and every requirement at the reported end;
 - ``optimize`` and ``pareto``: the design files they write (``optimum_design.toml`` or
   ``least_violating_design.toml``; ``designs/level_NN.toml``, at most ``verify_points``),
-  lifted to the full model (:func:`vipopt.reduction.lift_design`).
+  lifted to the full model (:func:`vipopt.reduction.lift_design`), which is written beside each
+  (``<stem>_full_model.toml``). An optimum sits on its active constraints, so an error of any
+  size can flip the verdict of an active requirement; the re-check reports by how much.
 
 Each verifier takes ``(study, reduced, out, info)`` and returns ``(verification, verdict)``:
 the run.json entry and, where the full model decides the study's verdict, the verdict to record
@@ -187,20 +189,25 @@ def verify_boundary(study, reduced, out, info):
 
 def verify_design_files(study, reduced, out, info):
     """The optimize and pareto kinds: the design files they write, lifted to the full model."""
-    from ..design_io import load_design
+    from ..design_io import design_to_toml, load_design
 
     files = [out / name for name in ("optimum_design.toml", "least_violating_design.toml") if (out / name).exists()]
     files += sorted((out / "designs").glob("level_*.toml")) if (out / "designs").is_dir() else []
     if len(files) > reduced.spec.verify_points:
         files = [files[i] for i in np.unique(np.linspace(0, len(files) - 1, reduced.spec.verify_points).round()
                                              .astype(int))]
-    checked, feasible_any = [], False
+    checked = []
     for path in files:
         point = load_design(path)
-        full = evaluate(lift_design(reduced, point))
+        lifted = lift_design(reduced, point)
+        full = evaluate(lifted)
         errors = requirement_errors(evaluate(point), full)
-        feasible_any |= bool(full.feasible)
-        checked.append({"design_file": str(path.relative_to(out)), **errors})
+        written = path.with_name(path.stem + "_full_model.toml")
+        head = (f"# {path.name} carried back to the full model's {sum(a.mode_count for a in lifted.arrays)} array "
+                f"modes (vipopt.reduction.lift_design); full model {'feasible' if full.feasible else 'NOT feasible'}.")
+        written.write_text(design_to_toml(lifted, head))
+        checked.append({"design_file": str(path.relative_to(out)), "full_model_file": str(written.relative_to(out)),
+                        **errors})
     worst, worst_name = _worst(checked)
     changed = sum(not c["verdict_agrees"] for c in checked)
     result = {"checked": f"{len(checked)} design files", "verdicts_changed": changed, "max_relative_error": worst,
