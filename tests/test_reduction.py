@@ -304,3 +304,15 @@ def test_design_files_of_an_optimum_are_rechecked_on_the_full_model(tmp_path):
     assert [a.mode_count for a in again.arrays] == [6, 6, 6]
     assert {r["requirement"]: r["full"] for r in row["requirements"]}["isolation_rz"] == pytest.approx(
         next(r.value for r in full.requirements if r.name == "isolation_rz"), rel=1e-12)
+
+
+def test_lift_keeps_the_dropped_modes_own_damping_when_the_point_leaves_it():
+    d = _many_mode_design(6)
+    arrays = tuple(dataclasses.replace(a, damping_ratio=np.array([0.007] * 3 + [0.02, 0.03, 0.04]))
+                   for a in d.arrays)
+    d = d.replace(arrays=arrays)
+    red = reduce_design(d, ModalReduction(band_max_hz=1.5, min_participation=1.1))   # keeps modes 1-3 (< 3 Hz)
+    assert [len(k) for k in red.kept] == [3, 3, 3]
+    lifted = lift_design(red, red.design.with_struts(2e5, 600.0))
+    for a, b in zip(lifted.arrays, d.arrays):
+        np.testing.assert_array_equal(a.damping_ratio, b.damping_ratio)

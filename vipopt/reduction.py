@@ -285,8 +285,8 @@ def lift_design(reduced, point):
     A study varies a reduced design (struts, controller, the arrays' fundamental and damping,
     ...); this carries the change back: every section but the arrays comes from ``point``; each
     array's modes are the full model's, scaled by the factor its kept modes were scaled by, with
-    the kept modes' damping ratios and, where the point's damping is one value for the array,
-    that value for the dropped modes too.
+    the kept modes' damping ratios and, where the point changed them to one value for the array,
+    that value for the dropped modes too (unchanged damping leaves the dropped modes' own).
 
     Parameters
     ----------
@@ -313,7 +313,8 @@ def lift_design(reduced, point):
         scale = float(f_point.min() / f_full[k].min())
         z_point = np.asarray(p.damping_ratio, float)
         z = np.asarray(a.damping_ratio, float).copy()
-        if np.all(z_point == z_point[0]):
+        changed = not np.array_equal(z_point, z[k])
+        if changed and np.all(z_point == z_point[0]):  # one new ratio for the array: every mode takes it
             z[:] = z_point[0]
         z[k] = z_point
         f = f_full if scale == 1.0 else f_full * scale
