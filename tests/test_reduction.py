@@ -316,3 +316,24 @@ def test_lift_keeps_the_dropped_modes_own_damping_when_the_point_leaves_it():
     lifted = lift_design(red, red.design.with_struts(2e5, 600.0))
     for a, b in zip(lifted.arrays, d.arrays):
         np.testing.assert_array_equal(a.damping_ratio, b.damping_ratio)
+
+
+def test_fe_arrays_truncate_to_their_own_columns():
+    # studies/fe/: 12 synthetic FE modes per array up to 57.5 Hz (not flight data)
+    from vipopt.design_io import load_design
+
+    d = load_design(Path(__file__).resolve().parents[1] / "studies" / "fe" / "paper_design_fe.toml")
+    assert all(a.fe_modes is not None for a in d.arrays)
+    full, same = build_model(d), build_model(truncate_arrays(d, _all(d)))
+    for name in ("M", "C", "K"):
+        assert np.array_equal(getattr(full, name), getattr(same, name)), name
+    red = reduce_design(d)                     # default rule: below 2 x 12.4 Hz, participation >= 1 %
+    for a, k in zip(d.arrays, red.kept):
+        f = a.frequencies_hz
+        assert set(np.flatnonzero(f < red.cutoff_hz)) <= set(k)
+        assert len(k) < a.mode_count
+    kept = red.kept
+    f_hz = 20.0
+    diff = _schur_on_rigid(full, TWO_PI * f_hz) - _schur_on_rigid(build_model(red.design), TWO_PI * f_hz)
+    expected = -(TWO_PI * f_hz) ** 2 * apparent_mass_change(d, kept, f_hz)
+    np.testing.assert_allclose(diff[6:12, 6:12], expected, rtol=0, atol=1e-9 * np.abs(expected).max())
