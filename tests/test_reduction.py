@@ -337,3 +337,14 @@ def test_fe_arrays_truncate_to_their_own_columns():
     diff = _schur_on_rigid(full, TWO_PI * f_hz) - _schur_on_rigid(build_model(red.design), TWO_PI * f_hz)
     expected = -(TWO_PI * f_hz) ** 2 * apparent_mass_change(d, kept, f_hz)
     np.testing.assert_allclose(diff[6:12, 6:12], expected, rtol=0, atol=1e-9 * np.abs(expected).max())
+
+
+def test_evaluate_json_carries_the_recheck(tmp_path, capsys):
+    path = _design_file(tmp_path, "band_max_hz = 1.0\ncutoff_factor = 1.5\nmin_participation = 1.1")
+    assert main(["evaluate", str(path), "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    red = data["reduction"]
+    assert red["applied"] and red["modes_reduced"] == 3 and red["cutoff_hz"] == 1.5
+    rows = {r["requirement"]: r for r in red["verification"]["requirements"]}
+    # the full model's values are the evaluation's own
+    assert rows["isolation_rz"]["full"] == data["isolation_peak"]["rz"]
