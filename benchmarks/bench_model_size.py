@@ -283,6 +283,10 @@ def main(argv=None):
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--paths", default=",".join(PATHS))
     parser.add_argument("--sizes", default="", help="e.g. 3x3,1x50 (default all)")
+    parser.add_argument("--rows-from", default="", help="a bench_model_size.json whose rows to report again "
+                        "instead of measuring")
+    parser.add_argument("--merge-from", default="", help="comma-separated bench_model_size.json files of runs "
+                        "with a larger cap: their measurements fill the entries the main run did not measure")
     args = parser.parse_args(argv)
 
     import vipopt.batch  # noqa: F401  (imported once here, inherited by the forked children)
@@ -296,6 +300,11 @@ def main(argv=None):
     load_before = os.getloadavg()
     t_start = time.perf_counter()
     rows, over, solved = [], {p: None for p in paths}, {}
+    if args.rows_from:  # report a finished run again (with --merge-from), measuring nothing
+        old = json.loads(Path(args.rows_from).read_text())
+        rows, sizes = old["rows"], []
+        load_before, args.cap, args.designs, args.repeat = old["load_average_before"], old["cap_s"], old["designs"], \
+            old["repeat"]
     for arrays, m in sizes:
         _, f = sized_design(arrays, m)
         row = {"model": f"{arrays} x {m}", "arrays": arrays, "modes_per_array": m, "modes": arrays * m,
@@ -335,6 +344,20 @@ def main(argv=None):
         rows.append(row)
     total = time.perf_counter() - t_start
     load_after = os.getloadavg()
+    if args.rows_from:
+        total, load_after = old["total_wall_s"], old["load_average_after"]
+    merged = []
+    for name in [n for n in args.merge_from.split(",") if n]:
+        other = json.loads(Path(name).read_text())
+        by_model = {r["model"]: r for r in other["rows"]}
+        for r in rows:
+            o = by_model.get(r["model"], {})
+            for p in PATHS:
+                if p in o and o[p].get("status") == "ok" and r.get(p, {}).get("status") not in ("ok", "same_as_full"):
+                    r[p] = {**o[p], "merged_from": f"a run with cap {other['cap_s']:.0f} s (total {other['total_wall_s']:.0f} s, "
+                                                   f"load {', '.join(f'{x:.2f}' for x in other['load_average_before'])})"}
+                    merged.append(f"{r['model']} {p}: {r[p]['merged_from']}")
+            r["verified_error"] = verified_error(r)
 
     def val(row, p, key):
         r = row.get(p, {})
@@ -361,14 +384,15 @@ def main(argv=None):
         return states_red if ", reduced" in k else states
 
     slopes = {k: slope(xs(k), v) for k, v in series.items()}
-    top = {k: slope(xs(k)[-4:], v[-4:]) for k, v in series.items()}
+    # the reduced models of the largest sizes repeat (102, 102, 128, 128 states): no slope over them alone
+    top = {k: None if ", reduced" in k else slope(xs(k)[-4:], v[-4:]) for k, v in series.items()}
     report = {"machine": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version(),
               "numpy": np.__version__, "load_average_before": load_before, "load_average_after": load_after,
               "cap_s": args.cap, "designs": args.designs, "repeat": args.repeat, "total_wall_s": total,
               "frequencies": "given (SolarArray does not derive them): the paper's [1.02, 4.86, 6.35] Hz extended "
                              "geometrically from the third mode, ratio 1.12 up to 30 modes, 1.025 above; mode "
                              "kinds the default (bending, torsion alternating), shapes from the uniform cantilever",
-              "rows": rows, "loglog_slopes_all_sizes": slopes, "loglog_slopes_largest_4_sizes": top}
+              "rows": rows, "merged": merged, "loglog_slopes_all_sizes": slopes, "loglog_slopes_largest_4_sizes": top}
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "bench_model_size.json").write_text(json.dumps(report, indent=2) + "\n")
@@ -377,11 +401,11 @@ def main(argv=None):
         r = row.get(p, {})
         if r.get("status") == "ok":
             v = r.get(key)
-            return "-" if v is None else fmt.format(v)
+            return "-" if v is None else fmt.format(v) + (" (a)" if "merged_from" in r else "")
         if r.get("status") == "over_cap":
             return f"not measured (over {args.cap:.0f} s)"
         if r.get("status") == "skipped":
-            return f"not measured (over {args.cap:.0f} s at {over[p]})"
+            return f"not measured (over {args.cap:.0f} s at {r['reason'].rsplit(' at ', 1)[-1]})"
         if r.get("status") == "error":
             return f"crashed: {r['error'][:80]}"
         if r.get("status") == "same_as_full":
@@ -427,6 +451,9 @@ def main(argv=None):
                      f"{cell(r, 'ipopt_reduced', 's_per_iteration', '{:.2f}')} | "
                      f"{red['estimated_relative_apparent_mass_error']:.1e} | {error_text(r['verified_error'])} | "
                      f"{error_text(ipopt_error(r))} |")
+    if merged:
+        lines += ["", "(a) Not measured under this run's cap; measured in a separate run of the same script with a "
+                  "larger cap (`--merge-from`), on the same machine:", ""] + [f"- {m}" for m in merged]
     lines += ["", "Log-log slope p of cost ~ states^p (least squares over the measured sizes; "
               "in brackets over the largest four sizes where measured; a reduced series against the reduced "
               "model's own states):", ""]
