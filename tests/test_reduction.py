@@ -269,7 +269,9 @@ def test_sweep_and_boundary_record_their_recheck(tmp_path):
     bd = _study(tmp_path, design, "boundary", 'along = { parameter = "array_fundamental_hz", min = 0.5, max = 2.0, '
                 'points = 2 }\nsearch = { parameter = "strut_damping_n_s_per_m", min = 100.0, max = 5000.0 }\n'
                 'requirement = "gain_margin"\nfind = "min"\nscan_points = 6\nworkers = 1')
-    run = json.loads((run_study(load_study(sw), tmp_path / "r", quiet=True) / "run.json").read_text())
+    out = run_study(load_study(sw), tmp_path / "r", quiet=True)
+    run = json.loads((out / "run.json").read_text())
+    assert "## Model reduction" in (out / "summary.md").read_text()
     v = run["reduction"]["verification"]
     assert run["reduction"]["modes_reduced"] == 18 and len(v["points"]) == 3
     assert v["verdicts_changed"] == 0 and 0 < v["max_relative_error"] < 1e-2

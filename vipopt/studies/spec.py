@@ -139,6 +139,24 @@ def _reduced(study):
     return reduced, {"applied": True, **reduced.to_json_dict()}
 
 
+def _reduction_summary(reduction, info):
+    """The summary's closing paragraph on the modal truncation and its full-model re-check."""
+    head = ["", "## Model reduction", ""]
+    if not reduction["applied"]:
+        return "\n".join(head + [f"`[reduction]` not applied: {reduction['reason']}.", ""])
+    v = reduction["verification"]
+    worst = v.get("max_relative_error")
+    return "\n".join(head + [
+        f"Run on the reduced model: {reduction['modes_reduced']} of {reduction['modes_full']} array modes kept "
+        f"(below {reduction['cutoff_hz']:.4g} Hz = {reduction['cutoff_factor']:g} x {reduction['band_max_hz']:.4g} Hz, "
+        f"{reduction['band_max_source']}; above it, participation >= {reduction['min_participation']:g}).",
+        f"Re-checked on the full model ({v['checked']}): "
+        + ("no requirement value compared" if worst is None else
+           f"largest relative error {worst:.2g} ({v.get('max_relative_error_requirement')})")
+        + f". Verdict: {info.get('verdict', {}).get('text', '-')}. Every value and error: run.json, "
+          "`reduction.verification`.", ""])
+
+
 def run_study(study, results_root="results", quiet=False):
     """Run a study and write ``results_root/<name>/``.
 
@@ -162,6 +180,9 @@ def run_study(study, results_root="results", quiet=False):
             if final is not None:
                 reduction["reduced_model_verdict"] = info.get("verdict")
                 info["verdict"] = final
+        if reduction is not None and (out / "summary.md").exists():
+            with open(out / "summary.md", "a") as fh:
+                fh.write(_reduction_summary(reduction, info))
         shutil.copyfile(study.path, out / study.path.name)
         shutil.copyfile(study.design_path, out / ("design_" + study.design_path.name))
         run = {
