@@ -437,7 +437,9 @@ def main(argv=None):
               "isolator's highest suspension mode with the arrays rigid, plus modes above with participation "
               ">= 0.01; \"= full\" where no mode is dropped). Verified error: the reduced single path's "
               "requirement values against the full single path's (largest relative error, its requirement, "
-              "whether the verdict agrees); IPOPT: its optimum lifted to the full model and evaluated there.", "",
+              "whether the verdict agrees); IPOPT: its optimum lifted to the full model and evaluated there. 3 x 24 "
+              "and 3 x 30 keep the same reduced model (15 modes per array), as do 1 x 100 and 1 x 200 (58 modes): "
+              "each pair shares one IPOPT solve, and each optimum is re-checked against its own full model.", "",
               "| model | modes kept | states | single (s) | batched (ms/design) | IPOPT solve (s) | iterations | "
               "s/iteration | estimated error (apparent mass, at band edge) | verified error, single | "
               "verified error, IPOPT optimum |",
@@ -469,9 +471,17 @@ def main(argv=None):
         for suffix, name in (("", "full"), ("_reduced", "reduced")):
             v = ms(r, p + suffix) if p == "batched" else val(r, p + suffix, "seconds")
             got = "not measured" if v is None else (f"{1e3 * v:.2f} ms/design" if p == "batched" else f"{v:.1f} s")
-            parts.append(f"{name} {got}" + ("" if v is None else f" ({v / goal:.2f}x the goal, "
+            what = name if p == "batched" or not suffix else "reduced evaluation alone"
+            parts.append(f"{what} {got}" + ("" if v is None else f" ({v / goal:.2f}x the goal, "
                                                                  f"{'met' if v <= goal else 'not met'})"))
+        if p == "single":
+            vf, vr = val(r, p, "seconds"), val(r, p + "_reduced", "seconds")
+            if vf is not None and vr is not None:
+                parts.append(f"`vipopt check` with `[reduction]` (reduced, then the full re-check) {vf + vr:.1f} s")
         lines.append(f"- {label}: " + "; ".join(parts))
+    if max(load_before + load_after) > 1.5:
+        lines += ["", f"Other jobs shared this {report['cpus']}-core machine during the run (load average up to "
+                  f"{max(load_before + load_after):.1f}): the times are those of a busy machine, not a quiet one."]
     lines += ["", "`vipopt check` of a design with `[reduction]` runs the reduced evaluation and then the full one "
               "(the re-check), so it costs the two single-path figures together; the reduced figure alone is what a "
               "study pays per evaluation before its final re-check."]
