@@ -291,8 +291,9 @@ def test_design_files_of_an_optimum_are_rechecked_on_the_full_model(tmp_path):
     from vipopt.design_io import design_to_toml
     from vipopt.studies.verify import verify_design_files
 
-    d = _many_mode_design(6, ModalReduction(band_max_hz=2.0, min_participation=1.1))
+    d = _many_mode_design(4, ModalReduction(band_max_hz=2.0, min_participation=1.1))   # drops the 4.2 Hz mode
     red = reduce_design(d)
+    assert red.dropped == (1, 1, 1)
     point = red.design.with_struts(1.2e5, 900.0).with_arrays(damping_ratio=0.01)
     (tmp_path / "optimum_design.toml").write_text(design_to_toml(point))
     info = {"verdict": {"text": "optimum feasible", "feasible": True}}
@@ -303,7 +304,7 @@ def test_design_files_of_an_optimum_are_rechecked_on_the_full_model(tmp_path):
     lifted = (tmp_path / row["full_model_file"])
     from vipopt.design_io import load_design
     again = load_design(lifted)
-    assert [a.mode_count for a in again.arrays] == [6, 6, 6]
+    assert [a.mode_count for a in again.arrays] == [4, 4, 4]
     assert {r["requirement"]: r["full"] for r in row["requirements"]}["isolation_rz"] == pytest.approx(
         next(r.value for r in full.requirements if r.name == "isolation_rz"), rel=1e-12)
 
