@@ -17,6 +17,7 @@ wall time) and summary.md.
 
 from __future__ import annotations
 
+import dataclasses
 import platform
 import re
 import shutil
@@ -121,6 +122,41 @@ def _close_figures():
         sys.modules["matplotlib.pyplot"].close("all")
 
 
+def _reduced(study):
+    """The reduced design a study runs on (None: the full one) and run.json's ``reduction`` entry."""
+    if study.design.reduction is None:
+        return None, None
+    from ..reduction import reduce_design
+    from .verify import unsupported
+
+    why = unsupported(study)
+    if why is not None:
+        return None, {"applied": False, "reason": why + "; the study ran on the full model"}
+    reduced = reduce_design(study.design)
+    if not any(reduced.dropped):
+        return None, {"applied": False, "reason": "no mode dropped; the study ran on the full model",
+                      **reduced.to_json_dict()}
+    return reduced, {"applied": True, **reduced.to_json_dict()}
+
+
+def _reduction_summary(reduction, info):
+    """The summary's closing paragraph on the modal truncation and its full-model re-check."""
+    head = ["", "## Model reduction", ""]
+    if not reduction["applied"]:
+        return "\n".join(head + [f"`[reduction]` not applied: {reduction['reason']}.", ""])
+    v = reduction["verification"]
+    worst = v.get("max_relative_error")
+    return "\n".join(head + [
+        f"Run on the reduced model: {reduction['modes_reduced']} of {reduction['modes_full']} array modes kept "
+        f"(below {reduction['cutoff_hz']:.4g} Hz = {reduction['cutoff_factor']:g} x {reduction['band_max_hz']:.4g} Hz, "
+        f"{reduction['band_max_source']}; above it, participation >= {reduction['min_participation']:g}).",
+        f"Re-checked on the full model ({v['checked']}): "
+        + ("no requirement value compared" if worst is None else
+           f"largest relative error {worst:.2g} ({v.get('max_relative_error_requirement')})")
+        + f". Verdict: {info.get('verdict', {}).get('text', '-')}. Every value and error: run.json, "
+          "`reduction.verification`.", ""])
+
+
 def run_study(study, results_root="results", quiet=False):
     """Run a study and write ``results_root/<name>/``.
 
@@ -132,7 +168,21 @@ def run_study(study, results_root="results", quiet=False):
     spec = KINDS[study.kind]
     start = time.perf_counter()
     with results_directory(results_root, study.name) as out:
-        info = spec.run(study, out, quiet) or {}
+        reduced, reduction = _reduced(study)
+        info = spec.run(study if reduced is None else dataclasses.replace(study, design=reduced.design), out,
+                        quiet) or {}
+        if reduced is not None:
+            from .verify import VERIFIERS
+
+            t0 = time.perf_counter()
+            check, final = VERIFIERS[study.kind](study, reduced, out, info)
+            reduction["verification"] = {**check, "wall_time_s": time.perf_counter() - t0}
+            if final is not None:
+                reduction["reduced_model_verdict"] = info.get("verdict")
+                info["verdict"] = final
+        if reduction is not None and (out / "summary.md").exists():
+            with open(out / "summary.md", "a") as fh:
+                fh.write(_reduction_summary(reduction, info))
         shutil.copyfile(study.path, out / study.path.name)
         shutil.copyfile(study.design_path, out / ("design_" + study.design_path.name))
         run = {
@@ -146,6 +196,8 @@ def run_study(study, results_root="results", quiet=False):
             "numpy": np.__version__,
         }
         run.update(info)
+        if reduction is not None:
+            run["reduction"] = reduction
         run["nonfinite_cells"] = nonfinite_cells(out)
         write_json(run, out / "run.json")
     _close_figures()
