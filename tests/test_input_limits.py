@@ -180,13 +180,13 @@ def test_more_array_modes_than_the_limit_are_refused_up_front():
     """One array of 200 modes 'never finished' for the issue's reporter; it answers (below, slow), and a
     larger model is refused at once with the limit and the time it would take."""
     with pytest.raises(DesignError, match=r"\[arrays\] frequencies_hz: expected at most 300 array modes in all .* "
-                                          r"300 about 12 minutes\), found 301"):
+                                          r"300 about 43 s; a \[reduction\] section truncates them\), found 301"):
         _one_array_of(301)
 
 
 @pytest.mark.slow
 def test_one_array_of_200_modes_answers():
-    """3 min 25 s for vipopt check on the reference machine."""
+    """About 13 s for vipopt check on the reference machine (3 min 25 s before the modal responses)."""
     ev = vipopt.evaluate(_one_array_of(200))
     assert len(ev.natural_frequencies_hz) >= 200 and all(np.isfinite(r.value) for r in ev.requirements[:9])
 

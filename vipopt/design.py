@@ -360,8 +360,9 @@ class Bus:
         _vector3(self, "bus", "base_platform_offset_m")
 
 
-#: Most array modes of a design (all arrays together). One array of 200 modes from 1 to 900 Hz
-#: took 3 min 25 s for ``vipopt check`` on the 2-core reference machine (docs: README "Limits").
+#: Most array modes of a design (all arrays together). One array of 200 modes from 1 to 820 Hz
+#: takes about 13 s for ``vipopt check`` on the 2-core reference machine (3 min 25 s before the
+#: frequency responses of large models went modal; results/benchmarks/bench_modal_response.md).
 MAX_ARRAY_MODES = 300
 
 
@@ -895,8 +896,9 @@ class Design:
         modes = sum(len(np.atleast_1d(a.frequencies_hz)) for a in self.arrays)
         if modes > MAX_ARRAY_MODES:
             schema.fail("[arrays] frequencies_hz", f"at most {MAX_ARRAY_MODES} array modes in all (the exact "
-                        "analyses grow with the cube of the model: one array of 200 modes takes about 3.5 minutes "
-                        f"to check, {MAX_ARRAY_MODES} about {3.5 * (MAX_ARRAY_MODES / 200) ** 3:.0f} minutes)",
+                        "analyses grow with the cube of the model: one array of 200 modes takes about 13 s to check, "
+                        f"{MAX_ARRAY_MODES} about {13 * ((MAX_ARRAY_MODES + 6) / 206) ** 3:.0f} s; a [reduction] "
+                        "section truncates them)",
                         f"{modes}", described=True)
         key = _cross_check_key(self)
         if key not in _CROSS_CHECKED:
