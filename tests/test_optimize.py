@@ -48,6 +48,15 @@ def test_symbolic_and_numeric_paths_are_identical(seed, loop_model):
             Lr, Li = ca.Function("L", [k, c, f0, zeta], list(sym.loop(w, axis)))(*args)
             L = float(Lr) + 1j * float(Li)
             assert_allclose(L, loop.loop_response([w], axis)[0], rtol=1e-10)
+        # the solver's forms: the three loops from one closed-form 3 x 3 inverse, and the
+        # transmissibility columns solved for alone, against the numeric path
+        loops = ca.Function("Ls", [k, c, f0, zeta], [v for pair in sym.loops(w) for v in pair])(*args)
+        for j, axis in enumerate("xyz"):
+            assert_allclose(float(loops[2 * j]) + 1j * float(loops[2 * j + 1]), loop.loop_response([w], axis)[0],
+                            rtol=1e-10)
+        cols = [3, 5]
+        Gr, Gi = ca.Function("Gc", [k, c, f0, zeta], list(sym.transmissibility(w, columns=cols)))(*args)
+        assert_allclose(np.array(Gr) + 1j * np.array(Gi), Gn[:, cols], rtol=1e-10, atol=1e-10 * np.abs(Gn).max())
 
 
 @pytest.fixture(scope="module")

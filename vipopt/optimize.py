@@ -340,14 +340,81 @@ def _cmul(a, b):
     return (ar @ br - ai @ bi, ar @ bi + ai @ br)
 
 
+#: CasADi linear solver of the dense solves in the graph (:func:`_csolve`): LAPACK's LU with
+#: partial pivoting (CasADi's default, a Householder QR, costs about twice as much per solve).
+LINEAR_SOLVER = "lapacklu"
+
+#: The solver's loop constraints from :meth:`SymbolicModel.loops` (one closed-form 3 x 3 inverse
+#: per frequency) rather than a linear solve per axis (:meth:`SymbolicModel.loop`).
+CLOSED_FORM_LOOPS = True
+
+#: The flexible solves of the smooth constraints carry only the wrench columns each needs (the
+#: torque columns for the torque band and the loops, the isolation directions' for isolation).
+SOLVE_NEEDED_COLUMNS = True
+
+
 def _csolve(a, b):
     """Solve the complex system a x = b in real block form."""
     ar, ai = a
     br, bi = b
     n = ar.shape[0]
     big = ca.vertcat(ca.horzcat(ar, -ai), ca.horzcat(ai, ar))
-    x = ca.solve(big, ca.vertcat(br, bi))
+    rhs = ca.vertcat(br, bi)
+    if LINEAR_SOLVER == "qr" or not isinstance(big, ca.MX):
+        x = ca.solve(big, rhs)
+    else:
+        x = ca.solve(big, rhs, LINEAR_SOLVER, {})
     return (x[:n, :], x[n:, :])
+
+
+def _loop_function():
+    """CasADi function (Pr, Pi, kr, ki) -> (Lr, Li): the three loop-at-a-time loops of a 3 x 3
+    plant, in closed form (SX, built once).
+
+    With every axis closed, S = (E + P K)^-1 P; breaking the loop at axis i, with the other two
+    closed, leaves L_i = g_i / (1 - g_i) with g_i = k_i S_ii (Sherman-Morrison on the rank-one
+    change k_i P e_i e_i^T: S_ii = X_ii / (1 + k_i X_ii) with X = (E + P K_other)^-1 P and
+    L_i = k_i X_ii). S_ii comes from the adjugate of E + P K, so the three loops take one 3 x 3
+    complex inverse and no linear solver in the graph.
+    """
+    global _LOOPS
+    if _LOOPS is None:
+        Pr, Pi = ca.SX.sym("Pr", 3, 3), ca.SX.sym("Pi", 3, 3)
+        kr, ki = ca.SX.sym("kr", 3), ca.SX.sym("ki", 3)
+
+        def mul(a, b):
+            return (a[0] * b[0] - a[1] * b[1], a[0] * b[1] + a[1] * b[0])
+
+        def sub(a, b):
+            return (a[0] - b[0], a[1] - b[1])
+
+        P = [[(Pr[i, j], Pi[i, j]) for j in range(3)] for i in range(3)]
+        A = [[(float(i == j) + P[i][j][0] * kr[j] - P[i][j][1] * ki[j], P[i][j][0] * ki[j] + P[i][j][1] * kr[j])
+              for j in range(3)] for i in range(3)]
+
+        def cofactor(r, c):
+            rows, cols = [x for x in range(3) if x != r], [x for x in range(3) if x != c]
+            m = sub(mul(A[rows[0]][cols[0]], A[rows[1]][cols[1]]), mul(A[rows[0]][cols[1]], A[rows[1]][cols[0]]))
+            return m if (r + c) % 2 == 0 else (-m[0], -m[1])
+
+        C = [[cofactor(r, c) for c in range(3)] for r in range(3)]
+        det = [sum(mul(A[0][c], C[0][c])[q] for c in range(3)) for q in (0, 1)]
+        den = det[0] * det[0] + det[1] * det[1]
+        Lr, Li = [], []
+        for i in range(3):
+            # S_ii = sum_j adj(A)_ij P_ji / det, adj(A)_ij = C_ji
+            num = [sum(mul(C[j][i], P[j][i])[q] for j in range(3)) for q in (0, 1)]
+            s_ii = ((num[0] * det[0] + num[1] * det[1]) / den, (num[1] * det[0] - num[0] * det[1]) / den)
+            g = mul((kr[i], ki[i]), s_ii)
+            one_g = (1 - g[0], -g[1])
+            d2 = one_g[0] * one_g[0] + one_g[1] * one_g[1]
+            Lr.append((g[0] * one_g[0] + g[1] * one_g[1]) / d2)
+            Li.append((g[1] * one_g[0] - g[0] * one_g[1]) / d2)
+        _LOOPS = ca.Function("loops", [Pr, Pi, kr, ki], [ca.vertcat(*Lr), ca.vertcat(*Li)])
+    return _LOOPS
+
+
+_LOOPS = None
 
 
 class SymbolicModel:
@@ -474,8 +541,13 @@ class SymbolicModel:
         den = ks * ks + cw * cw
         return ks * cw * cw / den, ks * ks * cw / den
 
-    def flexible_solution(self, w):
-        """(Re, Im) of the modal response eta = Z(jw)^-1 U_f, shape (n - 6, 6)."""
+    def flexible_solution(self, w, columns=None):
+        """(Re, Im) of the modal response eta = Z(jw)^-1 U_f, shape (n - 6, 6), or only the
+        wrench ``columns`` of U_f (a list of indices into x..rz)."""
+        if columns is not None and not SOLVE_NEEDED_COLUMNS:
+            er, ei = self.flexible_solution(w)
+            return (er[:, list(columns)], ei[:, list(columns)])
+        Uf = self.Uf if columns is None else self.Uf[:, list(columns)]
         Zr = self.Kf - w * w * self.Mf
         Zi = w * self.Cf
         if self.relaxation is not None:     # + sum_i y_i(jw) g_i g_i^T in the flexible coordinates
@@ -483,11 +555,12 @@ class SymbolicModel:
             G = self.relaxation[2]
             Zr = Zr + G.T @ (ca.diag(yr) @ G)
             Zi = Zi + G.T @ (ca.diag(yi) @ G)
-        return _csolve((Zr, Zi), (self.Uf, ca.DM.zeros(self.Uf.shape)))
+        return _csolve((Zr, Zi), (Uf, ca.DM.zeros(Uf.shape)))
 
-    def transmissibility(self, w, eta=None):
-        """(Re, Im) of G(jw) (Eq. 14), 6 x 6."""
-        er, ei = self.flexible_solution(w) if eta is None else eta
+    def transmissibility(self, w, eta=None, columns=None):
+        """(Re, Im) of G(jw) (Eq. 14), 6 x 6, or its ``columns`` (6 x len(columns)); ``eta``
+        the :meth:`flexible_solution` of the same columns, when already built."""
+        er, ei = self.flexible_solution(w, columns) if eta is None else eta
         if self.relaxation is None:
             return (self.Kef @ er - w * (self.Cef @ ei), self.Kef @ ei + w * (self.Cef @ er))
         yr, yi = self._admittance(w)
@@ -498,13 +571,15 @@ class SymbolicModel:
 
     def plant(self, w, eta=None):
         """(Re, Im) of P(jw), commanded torque to bus attitude, 3 x 3."""
+        torque = list(range(TORQUE.start, TORQUE.stop))
+        cols = slice(None) if eta is None else TORQUE     # eta None: only the torque columns are solved for
         if eta is None:
-            eta = self.flexible_solution(w)
+            eta = self.flexible_solution(w, torque)
         if self.loop_model == "coupled":
             er, ei = eta
-            return (-self.rigid_gain / (w * w) + self.flex_theta @ er[:, TORQUE], self.flex_theta @ ei[:, TORQUE])
-        Gr, Gi = self.transmissibility(w, eta)
-        return (-(self.Ib_inv @ Gr[TORQUE, TORQUE]) / (w * w), -(self.Ib_inv @ Gi[TORQUE, TORQUE]) / (w * w))
+            return (-self.rigid_gain / (w * w) + self.flex_theta @ er[:, cols], self.flex_theta @ ei[:, cols])
+        Gr, Gi = self.transmissibility(w, (eta[0][:, cols], eta[1][:, cols]), torque)
+        return (-(self.Ib_inv @ Gr[TORQUE, :]) / (w * w), -(self.Ib_inv @ Gi[TORQUE, :]) / (w * w))
 
     def controller(self, w, continuous=False):
         """(Re, Im) lists of k_i per axis at w: at s = jw, or at z = e^{jwT} (with the command
@@ -597,6 +672,20 @@ class SymbolicModel:
         cr, ci = _csolve((ca.DM.eye(3) + Ar, Ai), (Pr, Pi))
         return (kr[i] * cr[i, i] - kim[i] * ci[i, i], kr[i] * ci[i, i] + kim[i] * cr[i, i])
 
+    def loops(self, w, P=None):
+        """[(Re, Im) of L_i] for the axes x, y, z at w, as :meth:`loop` gives each, from one
+        closed-form 3 x 3 inverse (:func:`_loop_function`) instead of a linear solve per axis."""
+        Pr, Pi = self.loop_plant(w) if P is None else P
+        kr, kim = self.controller(w)
+        Lr, Li = _loop_function()(Pr, Pi, ca.vertcat(*kr), ca.vertcat(*kim))
+        return [(Lr[j], Li[j]) for j in range(3)]
+
+
+def _axis_loops(sym, w):
+    """[(Re, Im) of L_i] for x, y, z by a linear solve per axis (:meth:`SymbolicModel.loop`)."""
+    P = sym.loop_plant(w)
+    return [sym.loop(w, a, P) for a in AXES]
+
 
 def _suspension_scale(design, sym):
     """How far the payload's suspension frequencies have moved from the base design's.
@@ -672,6 +761,11 @@ class OptimizationResult:
     evaluations : int
         Model evaluations over all rounds: IPOPT's calls of the objective, the constraints and
         their first and second derivatives, plus one exact check per round.
+    profile : dict
+        Where the time went, summed over the rounds: ``ipopt_calls``, IPOPT's wall times
+        (``wall_total_s``, ``wall_nlp_f_s``, ``wall_nlp_g_s``, ``wall_nlp_grad_f_s``,
+        ``wall_nlp_jac_g_s``, ``wall_nlp_hess_l_s``, as CasADi reports them), ``exact_checks``
+        and ``exact_check_s`` (the exact re-verification of each round's point).
     """
 
     values: dict
@@ -690,6 +784,7 @@ class OptimizationResult:
     start: int
     message: str = ""
     evaluations: int = 0
+    profile: dict = field(default_factory=dict)
 
     def __repr__(self):
         return (f"OptimizationResult(start={self.start}, status={self.status!r}, feasible={self.feasible}, "
@@ -1193,9 +1288,9 @@ class CoDesignProblem:
             b = _Block("isolation", [], [], [], [], [])
             for s in range(n_iso):
                 w = TWO_PI * p[s]
-                Gr, Gi = sym_.transmissibility(w)
-                for i in dirs:
-                    mag2 = Gr[i, i] ** 2 + Gi[i, i] ** 2
+                Gr, Gi = sym_.transmissibility(w, columns=dirs)
+                for col, i in enumerate(dirs):
+                    mag2 = Gr[i, col] ** 2 + Gi[i, col] ** 2
                     if epigraph and self.objective_name == "min_isolation_peak":
                         b.expr.append(zt[0] ** 2 - mag2)
                         b.lower.append(0.0)
@@ -1220,9 +1315,9 @@ class CoDesignProblem:
                 else:
                     f_s = rel_freqs[s - n_tq]
                 w = TWO_PI * f_s
-                Gr, Gi = sym_.transmissibility(w)
-                for i in rot:
-                    b.expr.append(Gr[i, i] ** 2 + Gi[i, i] ** 2)
+                Gr, Gi = sym_.transmissibility(w, columns=rot)
+                for col, i in enumerate(rot):
+                    b.expr.append(Gr[i, col] ** 2 + Gi[i, col] ** 2)
                     b.lower.append((1 - eps) ** 2)
                     b.upper.append((1 + eps) ** 2)
                     b.labels.append(f"torque_deviation_{DIRECTIONS[i]}")
@@ -1244,9 +1339,8 @@ class CoDesignProblem:
                 w_max = TWO_PI * 0.999 / (2.0 * d.controller.control_period_s)
                 g_freqs = [g_freqs[s] if s < len(gm_abs) else ca.fmin(g_freqs[s], w_max) for s in range(len(g_freqs))]
             for s, w in enumerate(g_freqs):
-                P = sym_.loop_plant(w)
-                for axis in AXES:
-                    Lr, Li = sym_.loop(w, axis, P)
+                L = sym_.loops(w) if CLOSED_FORM_LOOPS else _axis_loops(sym_, w)
+                for axis, (Lr, Li) in zip(AXES, L):
                     if epigraph and self.objective_name == "max_min_gain_margin":
                         b.expr.append(Lr + zt[0])
                         b.lower.append(0.0)
@@ -1384,9 +1478,9 @@ class CoDesignProblem:
         b = _Block(group_name, [], [], [], [], [])
         for s_ in range(n_total):
             w = TWO_PI * p[start + s_]
-            P = sym.loop_plant(w)
-            for axis in AXES:
-                b.expr.append(expr(*sym.loop(w, axis, P)))
+            L = sym.loops(w) if CLOSED_FORM_LOOPS else _axis_loops(sym, w)
+            for axis, (Lr, Li) in zip(AXES, L):
+                b.expr.append(expr(Lr, Li))
                 b.lower.append(lower)
                 b.upper.append(math.inf)
                 b.labels.append(f"{group_name}_{axis}")
@@ -1547,6 +1641,7 @@ class CoDesignProblem:
         max_rounds = self.spare if max_rounds is None else max_rounds
         status, success, message = "not run", False, ""
         ev = None
+        profile = {"ipopt_calls": 0, "exact_checks": 0, "exact_check_s": 0.0}
         while True:
             lbg, ubg = self._bounds_for(active)
             try:
@@ -1568,8 +1663,15 @@ class CoDesignProblem:
             it = stats.get("iterations", {})
             for key in history:
                 history[key] += list(it.get(key, []))
+            profile["ipopt_calls"] += 1
+            for key, value in stats.items():
+                if key.startswith("t_wall_") and isinstance(value, (int, float)):
+                    profile[key[2:] + "_s"] = profile.get(key[2:] + "_s", 0.0) + float(value)
             z = np.clip(x[:self._n_z], lo, hi)
+            t_exact = time.perf_counter()
             design, ev, refused = self._exact(z)
+            profile["exact_checks"] += 1
+            profile["exact_check_s"] += time.perf_counter() - t_exact
             if ev is None:            # a mechanism geometry: no exact check, no exchange
                 message = refused
                 break
@@ -1595,14 +1697,15 @@ class CoDesignProblem:
         values = self.variable_values(z)
         if ev is None:   # refused (a mechanism geometry): reported infeasible, without a design
             return OptimizationResult(values, None, math.nan, False, success, status, [], [], smooth, iterations,
-                                      time.perf_counter() - t0, rounds, history, start, message, evaluations)
+                                      time.perf_counter() - t0, rounds, history, start, message, evaluations,
+                                      profile)
         active_names = [r.name for r in ev.requirements if _is_active(r)]
         if not ev.feasible and not message:
             failing = [r.name for r in ev.requirements if not r.passed]
             message = "exact checks fail: " + ", ".join(failing)
         return OptimizationResult(values, design, self.exact_objective(ev, z), ev.feasible, success, status,
                                   ev.requirements, active_names, smooth, iterations,
-                                  time.perf_counter() - t0, rounds, history, start, message, evaluations)
+                                  time.perf_counter() - t0, rounds, history, start, message, evaluations, profile)
 
     def _exact(self, z):
         """(design, evaluation, "") at a scaled vector, or (None, None, why) when the design is
