@@ -58,6 +58,33 @@ def test_bisected_threshold_is_a_real_stability_boundary():
     assert stable(res.value) and not stable(res.value * (1 - 1e-5))
 
 
+def test_batched_thresholds_are_the_single_path_searches():
+    """The attitude study's thresholds come from one batched scan and bisection of every search
+    (vipopt.studies.attitude_loop._lower_thresholds); each equals the single-design search,
+    step for step (vipopt.boundary.lower_threshold with the single path's predicates)."""
+    from vipopt.boundary import lower_threshold
+    from vipopt.design import paper_design
+    from vipopt.studies import attitude_loop as A
+
+    d = paper_design()
+    families = [(1.02, "cascade"), (0.05, "coupled")]
+    found, brackets = A._lower_thresholds(A._BatchedPredicates(d), families, 1e-5, 0.5)
+    for fam in families:
+        p = A._Predicates(d, *fam)
+        for name, single in (("stable", p.stable), ("gain_margin", p.gain_margin_ok)):
+            ref = lower_threshold(single, 1e-5, 0.5)
+            th = found[fam, name]
+            assert (th.status, th.evaluations) == (ref.status, ref.evaluations), (fam, name)
+            assert_allclose(th.value, ref.value, rtol=1e-12)
+            if th.status == "found":
+                a, b = brackets[fam, name]
+                assert b == th.value and single(b) and not single(a)
+    # the cascade at 1.02 Hz has both thresholds inside the range (Fig. 6), the coupled loop at
+    # 0.05 Hz is stable over the whole range: both kinds of result are compared
+    assert found[families[0], "stable"].status == "found"
+    assert found[families[1], "stable"].status == "holds_everywhere"
+
+
 def test_evaluate_json_has_margins_and_stability(capsys):
     assert main(["evaluate", str(ROOT / "studies" / "paper_design.toml"), "--json"]) == 0
     data = json.loads(capsys.readouterr().out)

@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 
 from ..analysis import torque_deviations
+from ..batch import BatchInputs, evaluate_batch
 from ..boundary import lower_threshold
 from ..design import AXES
 from ..errors import DesignError
@@ -119,6 +120,109 @@ class _Predicates:
                                                                    for k, v in dev.items()})
 
 
+class _BatchedPredicates:
+    """The three predicates of :class:`_Predicates` for many (fundamental, loop model, damping)
+    points at once, from one batched evaluation (:func:`vipopt.batch.evaluate_batch`) of the
+    full requirement set: the closed loop's stability, every gain margin, every torque deviation.
+
+    The batched path computes the same quantities as the single-design path (its tests check
+    them design by design); :func:`_verify_thresholds` re-checks the bracket of every threshold
+    found with the single path.
+    """
+
+    def __init__(self, design):
+        self.design = design
+        self.evaluations = 0
+
+    def __call__(self, points):
+        """points: list of (fundamental_hz, loop_model, damping_ratio) -> dict of bool arrays
+        ``stable``, ``gain_margin``, ``torque``, one entry per point."""
+        n = len(points)
+        out = {name: np.zeros(n, bool) for name in _PREDICATES}
+        if not n:
+            return out
+        d = self.design
+        req = d.requirements
+        f0 = np.array([p[0] for p in points], float)
+        zeta = np.array([p[2] for p in points], float)
+        models = np.array([p[1] for p in points])
+        for lm in LOOP_MODELS:
+            rows = np.flatnonzero(models == lm)
+            if not len(rows):
+                continue
+            base = d.replace(controller=dataclasses.replace(d.controller, loop_model=lm))
+            k = np.broadcast_to(np.asarray(d.struts.stiffness_n_per_m, float), (len(rows), d.struts.count))
+            c = np.broadcast_to(np.asarray(d.struts.damping_n_s_per_m, float), (len(rows), d.struts.count))
+            res = evaluate_batch(base, BatchInputs(np.array(k), np.array(c), f0[rows], zeta[rows]))
+            self.evaluations += len(rows)
+            passed = res.passed
+            out["stable"][rows] = res.spectral_abscissa < 0.0
+            for name, group_name in (("gain_margin", "gain_margin"), ("torque", "torque")):
+                members = [r.name for r in requirement_set(req) if r.group == group_name]
+                out[name][rows] = np.logical_and.reduce([passed[m] for m in members])
+        return out
+
+
+#: The threshold predicates, in the order of a threshold row.
+_PREDICATES = ("stable", "gain_margin", "torque")
+
+
+def _lower_thresholds(predicates, families, lo, hi, scan_points=13, rtol=1e-4):
+    """:func:`vipopt.boundary.lower_threshold` of every predicate for every family at once.
+
+    The same scan and bisection, step for step, with each step's points of every search
+    evaluated together: ``predicates(points)`` as :class:`_BatchedPredicates`.
+
+    Parameters
+    ----------
+    predicates : callable
+    families : list of (fundamental_hz, loop_model)
+    lo, hi : float
+        Damping-ratio range, scanned logarithmically.
+
+    Returns
+    -------
+    thresholds : dict
+        (family, predicate name) -> Threshold.
+    brackets : dict
+        (family, predicate name) -> (a, b) of each threshold found: the predicate fails at a and
+        holds at b = the threshold, b / a <= exp(rtol).
+    """
+    from ..boundary import Threshold
+
+    xs = np.geomspace(lo, hi, scan_points)
+    scan = predicates([(f0, lm, x) for f0, lm in families for x in xs])
+    out, open_, brackets = {}, {}, {}
+    for i, fam in enumerate(families):
+        for name in _PREDICATES:
+            ok = scan[name][i * scan_points:(i + 1) * scan_points]
+            if not ok[-1]:
+                out[fam, name] = Threshold(math.nan, "never_holds", scan_points)
+                continue
+            k = scan_points - 1
+            while k > 0 and ok[k - 1]:
+                k -= 1
+            if k == 0:
+                out[fam, name] = Threshold(float(lo), "holds_everywhere", scan_points)
+                continue
+            open_[fam, name] = [math.log(xs[k - 1]), math.log(xs[k]), scan_points]  # false at a, true at b
+    while open_:
+        for key in [key for key, (a, b, _) in open_.items() if b - a <= rtol]:
+            a, b, n = open_.pop(key)
+            out[key] = Threshold(math.exp(b), "found", n)
+            brackets[key] = (math.exp(a), math.exp(b))
+        if not open_:
+            break
+        keys = list(open_)
+        mids = [0.5 * (open_[key][0] + open_[key][1]) for key in keys]
+        ok = predicates([(key[0][0], key[0][1], math.exp(m)) for key, m in zip(keys, mids)])
+        for j, (key, mid) in enumerate(zip(keys, mids)):
+            state = open_[key]
+            state[2] += 1
+            state[1 if ok[key[1]][j] else 0] = mid
+    return out, brackets
+
+
 def _gain_margins(loop, points=600):
     """Requirement name to gain margin (dB), -inf on every axis when the closed loop is unstable,
     as in :func:`vipopt.requirements.evaluate`."""
@@ -132,28 +236,64 @@ def _group_holds(requirements, group_name, values):
     return all(r.passed(values[r.name]) for r in requirement_set(requirements) if r.group == group_name)
 
 
+#: _Predicates method of each threshold predicate.
+_SINGLE_PREDICATES = {"stable": "stable", "gain_margin": "gain_margin_ok", "torque": "torque_ok"}
+
+
+def _verify_thresholds(design, thresholds, brackets, lo, hi, quiet, desc):
+    """Re-check every threshold with the single-design path; where it disagrees, search again
+    with the single path alone (:func:`vipopt.boundary.lower_threshold`).
+
+    A threshold found is checked at both ends of its final bracket (the predicate fails at the
+    lower end and holds at the threshold), one that holds everywhere at the search minimum, one
+    that never holds at the search maximum.
+
+    Returns
+    -------
+    thresholds : dict
+        As given, with the single path's search where a check failed.
+    checks : dict
+        ``"single_path_checks"`` and ``"disagreements"`` (searches redone).
+    """
+    checks = {"single_path_checks": 0, "disagreements": 0}
+    bar = progress(None, quiet, desc, total=len(thresholds), unit="searches")
+    out = dict(thresholds)
+    for (fam, name), th in thresholds.items():
+        predicate = getattr(_Predicates(design, fam[0], fam[1]), _SINGLE_PREDICATES[name])
+        if th.status == "found":
+            a, b = brackets[fam, name]
+            agree = bool(predicate(b)) and not bool(predicate(a))
+            checks["single_path_checks"] += 2
+        else:
+            x = lo if th.status == "holds_everywhere" else hi
+            agree = bool(predicate(x)) == (th.status == "holds_everywhere")
+            checks["single_path_checks"] += 1
+        if not agree:
+            checks["disagreements"] += 1
+            out[fam, name] = lower_threshold(predicate, lo, hi)
+        bar.update()
+    bar.close()
+    return out, checks
+
+
 def _thresholds(design, fundamentals, o, quiet, desc="damping thresholds"):
-    rows = []
+    """Damping thresholds of stability, the gain margin and the torque band for every
+    fundamental and loop model: batched searches (:func:`_lower_thresholds`), each re-checked
+    with the single path (:func:`_verify_thresholds`). Returns the table and the check counts."""
     items = [(f0, lm) for f0 in fundamentals for lm in LOOP_MODELS]
-    # three searches per fundamental and loop model, about 2 s each: the progress counts searches
-    bar = progress(None, quiet, desc, total=3 * len(items), unit="searches")
+    lo, hi = o["damping_search_min"], o["damping_search_max"]
+    found, brackets = _lower_thresholds(_BatchedPredicates(design), items, lo, hi)
+    found, checks = _verify_thresholds(design, found, brackets, lo, hi, quiet, desc)
+    rows = []
     for f0, lm in items:
-        p = _Predicates(design, f0, lm)
-        lo, hi = o["damping_search_min"], o["damping_search_max"]
-        st = lower_threshold(p.stable, lo, hi)
-        bar.update()
-        gm = lower_threshold(p.gain_margin_ok, lo, hi)
-        bar.update()
-        tq = lower_threshold(p.torque_ok, lo, hi)
-        bar.update()
+        st, gm, tq = (found[(f0, lm), name] for name in _PREDICATES)
         rows.append({"array_fundamental_hz": f0, "loop_model": lm,
                      "min_damping_for_stability": st.value, "stability_status": st.status,
                      "min_damping_for_gain_margin": gm.value, "gain_margin_status": gm.status,
                      "min_damping_for_torque_band": tq.value, "torque_band_status": tq.status,
                      "limit_min_gain_margin_db": design.requirements.min_gain_margin_db,
                      "limit_max_torque_deviation": design.requirements.max_torque_deviation})
-    bar.close()
-    return pd.DataFrame(rows)
+    return pd.DataFrame(rows), checks
 
 
 def _table1(design):
@@ -202,39 +342,63 @@ def _python_control_comparison(design):
 
 
 def _fig6(design, o, quiet):
+    """Gain margins against the arrays' damping, both loop models, by the batched evaluator
+    (one batch per loop model; its margins are the single path's, tests/test_batch.py)."""
     zetas = np.geomspace(o["fig6_damping_min"], o["fig6_damping_max"], o["fig6_points"])
     rows = []
-    items = [(lm, z) for lm in LOOP_MODELS for z in zetas]
-    for lm, z in progress(items, quiet, "Fig. 6 scan", unit="points"):
-        loop = AttitudeLoop(design.with_arrays(damping_ratio=z), loop_model=lm)
-        stable = loop.is_stable()
-        for axis, m in loop.all_margins(points=600).items():
-            rows.append({"loop_model": lm, "array_damping_ratio": z, "axis": axis,
-                         "gain_margin_db": m.gain_margin_db, "phase_crossover_hz": m.phase_crossover_hz,
-                         "closed_loop_stable": stable})
+    f0 = _fundamental_hz(design)
+    bar = progress(None, quiet, "Fig. 6 scan", total=len(LOOP_MODELS) * len(zetas), unit="points")
+    for lm in LOOP_MODELS:
+        res = _batch_at(design, lm, np.full(len(zetas), f0), zetas)
+        for i, z in enumerate(zetas):
+            for j, axis in enumerate(AXES):
+                rows.append({"loop_model": lm, "array_damping_ratio": z, "axis": axis,
+                             "gain_margin_db": float(res.gain_margin_db[i, j]),
+                             "phase_crossover_hz": float(res.phase_crossover_hz[i, j]),
+                             "closed_loop_stable": bool(res.spectral_abscissa[i] < 0.0)})
+        bar.update(len(zetas))
+    bar.close()
     return pd.DataFrame(rows)
 
 
+def _batch_at(design, loop_model, f0s, zetas):
+    """:func:`vipopt.batch.evaluate_batch` of the design with its arrays at each (fundamental,
+    damping) pair and the given loop model (the struts and everything else the design's)."""
+    base = design.replace(controller=dataclasses.replace(design.controller, loop_model=loop_model))
+    n = len(f0s)
+    k = np.tile(np.asarray(design.struts.stiffness_n_per_m, float), (n, 1))
+    c = np.tile(np.asarray(design.struts.damping_n_s_per_m, float), (n, 1))
+    return evaluate_batch(base, BatchInputs(k, c, np.asarray(f0s, float), np.asarray(zetas, float)))
+
+
 def _map(design, o, quiet):
+    """The feasibility map over (fundamental, damping), both loop models, by the batched
+    evaluator (the sweep kind's path), one batch per loop model."""
     f0s = np.geomspace(o["map_fundamental_min_hz"], o["map_fundamental_max_hz"], o["map_points"])
     zetas = np.geomspace(o["map_damping_min"], o["map_damping_max"], o["map_points"])
-    rows = []
     items = [(f0, z) for f0 in f0s for z in zetas]
     req = design.requirements
     gm_group, tq_group = group("gain_margin"), group("torque")
-    for f0, z in progress(items, quiet, "feasibility map", unit="points"):
-        d = design.with_arrays(fundamental_hz=f0, damping_ratio=z)
-        model = build_model(d)
-        tq = {f"torque_deviation_{k}": v.deviation for k, v in torque_deviations(model, req.torque_band_max_hz).items()}
+    bar = progress(None, quiet, "feasibility map", total=len(items), unit="points")
+    per_model = {}
+    for step, lm in enumerate(LOOP_MODELS):
+        res = _batch_at(design, lm, [f for f, _ in items], [z for _, z in items])
+        values, passed = res.requirement_values(), res.passed
+        members = {g: [r.name for r in requirement_set(req) if r.group == g] for g in ("gain_margin", "torque")}
+        per_model[lm] = (res.spectral_abscissa < 0.0, group_worst(req, values, "gain_margin"),
+                         np.logical_and.reduce([passed[m] for m in members["gain_margin"]]),
+                         group_worst(req, values, "torque"),
+                         np.logical_and.reduce([passed[m] for m in members["torque"]]))
+        bar.update(len(items) // 2 if step == 0 else len(items) - len(items) // 2)
+    bar.close()
+    rows = []
+    for i, (f0, z) in enumerate(items):
         for lm in LOOP_MODELS:
-            loop = AttitudeLoop(d, model, loop_model=lm)
-            gm = _gain_margins(loop)
+            stable, gm, gm_ok, tq, tq_ok = (v[i] for v in per_model[lm])
             rows.append({"array_fundamental_hz": f0, "array_damping_ratio": z, "loop_model": lm,
-                         "closed_loop_stable": loop.is_stable(),
-                         gm_group.worst_column: float(group_worst(req, gm, "gain_margin")[0]),
-                         gm_group.pass_column: _group_holds(req, "gain_margin", gm),
-                         tq_group.worst_column: float(group_worst(req, tq, "torque")[0]),
-                         tq_group.pass_column: _group_holds(req, "torque", tq)})
+                         "closed_loop_stable": bool(stable), gm_group.worst_column: float(gm),
+                         gm_group.pass_column: bool(gm_ok), tq_group.worst_column: float(tq),
+                         tq_group.pass_column: bool(tq_ok)})
     return pd.DataFrame(rows)
 
 
@@ -375,11 +539,11 @@ def run(study, out, quiet):
     write_csv(fig6, out / "fig6_gain_margin_vs_array_damping.csv")
     _plot_fig6(fig6, design, out / "fig6_gain_margin_vs_array_damping.png")
     steps.update()
-    thresholds = _thresholds(design, o["threshold_fundamentals_hz"], o, quiet)
+    thresholds, checks = _thresholds(design, o["threshold_fundamentals_hz"], o, quiet)
     write_csv(thresholds, out / "damping_thresholds.csv")
     steps.update()
     f_curve = np.geomspace(o["map_fundamental_min_hz"], o["map_fundamental_max_hz"], o["boundary_fundamentals"])
-    curve = _thresholds(design, list(f_curve), o, quiet, "boundary curve")
+    curve, curve_checks = _thresholds(design, list(f_curve), o, quiet, "boundary curve")
     write_csv(curve, out / "feasibility_boundaries.csv")
     fmap = _map(design, o, quiet)
     write_csv(fmap, out / "feasibility_map.csv")
@@ -396,7 +560,9 @@ def run(study, out, quiet):
     (out / "summary.md").write_text(_summary(study, table1, comparison, thresholds, pp, sens, xy))
     steps.update()
     steps.close()
-    return {"verdict": verdict(f"gain-margin damping thresholds at {len(thresholds)} array fundamentals, a "
+    both = {key: checks[key] + curve_checks[key] for key in checks}
+    return {"threshold_single_path_checks": both,
+            "verdict": verdict(f"gain-margin damping thresholds at {len(thresholds)} array fundamentals, a "
                                f"{o['map_points']} x {o['map_points']} feasibility map")}
 
 
