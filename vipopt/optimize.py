@@ -49,11 +49,11 @@ from .geometry import hexapod_joints_m, skew
 from .layout import (BUS_ROTATION, BUS_TRANSLATION, PAYLOAD, PAYLOAD_ROTATION, PAYLOAD_TRANSLATION, RIGID_DOFS,
                      RIGID_ROTATION, TORQUE)
 from .control_law import CONTROLLER_KEYS, control_law, pid_frequency_response
-from .requirements import evaluate, group, requirement_set, slack
+from .requirements import evaluate, group, group_worst, requirement_set, slack
 from .sigint import deferred_sigint
 from .structure import assemble, build_model, mass_matrix, parametric_structure, rigid_body_modes, rigid_rotation_gain
 
-__all__ = ["HESSIANS", "CONTROLLER_VARIABLES", "GEOMETRY_VARIABLES", "check_geometry_variables", "ipopt_hessian_options", "DesignVariable", "CoDesignProblem", "OptimizationResult", "RobustResult", "Objective", "OBJECTIVES",
+__all__ = ["profile_totals", "HESSIANS", "CONTROLLER_VARIABLES", "GEOMETRY_VARIABLES", "check_geometry_variables", "ipopt_hessian_options", "DesignVariable", "CoDesignProblem", "OptimizationResult", "RobustResult", "Objective", "OBJECTIVES",
            "VARIABLES", "SymbolicModel"]
 
 TWO_PI = 2.0 * np.pi
@@ -765,7 +765,11 @@ class OptimizationResult:
         Where the time went, summed over the rounds: ``ipopt_calls``, IPOPT's wall times
         (``wall_total_s``, ``wall_nlp_f_s``, ``wall_nlp_g_s``, ``wall_nlp_grad_f_s``,
         ``wall_nlp_jac_g_s``, ``wall_nlp_hess_l_s``, as CasADi reports them), ``exact_checks``
-        and ``exact_check_s`` (the exact re-verification of each round's point).
+        and ``exact_check_s`` (the exact re-verification of each round's point), ``warm_starts``
+        and ``warm_start_failures`` (warm rounds solved again cold).
+    solution : dict
+        The last round's IPOPT point ``x`` (scaled variables and epigraph variable) and its
+        multipliers ``lam_x``, ``lam_g``: a warm start for a neighbouring problem.
     """
 
     values: dict
@@ -785,6 +789,7 @@ class OptimizationResult:
     message: str = ""
     evaluations: int = 0
     profile: dict = field(default_factory=dict)
+    solution: dict = field(default_factory=dict, repr=False)
 
     def __repr__(self):
         return (f"OptimizationResult(start={self.start}, status={self.status!r}, feasible={self.feasible}, "
@@ -825,6 +830,20 @@ class OptimizationResult:
                 "iterations": int(self.iterations), "exchange_rounds": int(self.exchange_rounds),
                 "evaluations": int(self.evaluations), "wall_time_s": float(self.wall_time_s), "start": int(self.start),
                 "requirements": [r.to_json_dict() for r in self.requirements]}
+
+
+def profile_totals(results):
+    """The numeric :attr:`OptimizationResult.profile` entries summed over results, and the
+    iterations and exchange rounds (for run records)."""
+    out = {"solves": 0, "iterations": 0, "exchange_rounds": 0}
+    for r in results:
+        out["solves"] += 1
+        out["iterations"] += int(r.iterations)
+        out["exchange_rounds"] += int(r.exchange_rounds)
+        for key, value in r.profile.items():
+            if isinstance(value, (int, float)):
+                out[key] = out.get(key, 0) + value
+    return out
 
 
 @dataclass
@@ -1415,11 +1434,36 @@ class CoDesignProblem:
         t0 = time.perf_counter()
         self.solver = ca.nlpsol("codesign", "ipopt", {"x": x_all, "f": J, "g": g, "p": p}, opts)
         self.build_time_s = time.perf_counter() - t0
+        self._nlp, self._opts, self._warm_solver = {"x": x_all, "f": J, "g": g, "p": p}, opts, None
         # functions for tests and reports
         self.constraint_function = ca.Function("g", [x_all, p], [g])
         self.objective_function = ca.Function("f", [x_all, p], [J])
         self.constraint_jacobian = ca.Function("jac_g", [x_all, p], [ca.jacobian(g, x_all)])
         self.objective_gradient = ca.Function("grad_f", [x_all, p], [ca.gradient(J, x_all)])
+
+    #: IPOPT options of the warm-started solves (:attr:`warm_solver`): the start and its
+    #: multipliers are kept as given (IPOPT's default pushes every slack 1e-2 off its bound, which
+    #: throws a converged point of these small constraint values far back into the interior).
+    WARM_START_OPTIONS = {"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
+                          "ipopt.warm_start_slack_bound_push": 1e-9, "ipopt.warm_start_mult_bound_push": 1e-9,
+                          "ipopt.mu_init": 1e-6}
+
+    #: Exchange rounds after the first start warm from the previous round (False: cold, as IPOPT
+    #: would from the point alone).
+    WARM_EXCHANGE = True
+
+    #: No exchange round after IPOPT reports the sampled problem locally infeasible (False: the
+    #: rounds go on while spare slots last, as before).
+    STOP_WHEN_INFEASIBLE = True
+
+    @property
+    def warm_solver(self):
+        """The same NLP for warm starts from a solution and its multipliers (built on first use)."""
+        if self._warm_solver is None:
+            t0 = time.perf_counter()
+            self._warm_solver = ca.nlpsol("codesign_warm", "ipopt", self._nlp, {**self._opts, **self.WARM_START_OPTIONS})
+            self.build_time_s += time.perf_counter() - t0
+        return self._warm_solver
 
     #: Fixed rotor-speed samples of the smooth jitter constraints, over the operating range.
     JITTER_SPEED_SAMPLES = 16
@@ -1604,7 +1648,7 @@ class CoDesignProblem:
             start, n_fixed, n_total, _ = self._slots["bw"]
             self._slots["bw"] = (start, n_fixed, n_total, self._bandwidth_samples(requirements))
 
-    def solve(self, z0=None, start=0, max_rounds=None, bounds=None, on_iteration=None):
+    def solve(self, z0=None, start=0, max_rounds=None, bounds=None, on_iteration=None, warm_start=None):
         """Solve from one start with the exchange method and verify the result exactly.
 
         Parameters
@@ -1621,6 +1665,20 @@ class CoDesignProblem:
         on_iteration : callable, optional
             Called with no argument after every IPOPT iteration (of every exchange round), for
             progress; its errors are ignored.
+        warm_start : dict, optional
+            The :attr:`OptimizationResult.solution` of a neighbouring problem (another epsilon
+            level): its point (clipped into the bounds) and multipliers start the first round
+            on the :attr:`warm_solver`; ``z0`` is then ignored. The sample set starts afresh:
+            the smooth gain-margin constraint (Re L >= -10^(-GM_min/20)) is stronger than the
+            requirement away from a phase crossover, so another solve's exchanged frequencies can
+            cut off this problem's optimum.
+
+        Notes
+        -----
+        Every exchange round after the first starts warm from the previous round's point and
+        multipliers. A warm-started round that neither succeeds nor finds the problem infeasible
+        is solved again cold from the same point. After IPOPT finds the sampled problem locally
+        infeasible no exchange round follows (:attr:`STOP_WHEN_INFEASIBLE`).
 
         Returns
         -------
@@ -1628,34 +1686,57 @@ class CoDesignProblem:
             Never raises for an infeasible or failed solve; its status says what happened.
         """
         t0 = time.perf_counter()
-        z0 = self.scaled_start() if z0 is None else np.asarray(z0, float)
         lo, hi = self.bounds() if bounds is None else (np.asarray(bounds[0], float), np.asarray(bounds[1], float))
-        z0 = np.clip(z0, lo, hi)
         lbx = np.concatenate([lo, np.zeros(self._extra)])
         # the epigraph variable carries the requirement it replaces as its upper bound
         ubx = np.concatenate([hi, np.full(self._extra, self._epigraph_upper())])
-        x = np.concatenate([z0, np.minimum(self._extra_start(z0), self._epigraph_upper())])
+        warm = None
+        if warm_start is not None:
+            x = np.clip(np.asarray(warm_start["x"], float), lbx, ubx)
+            warm = {"lam_x0": warm_start["lam_x"], "lam_g0": warm_start["lam_g"]}
+        else:
+            z0 = self.scaled_start() if z0 is None else np.asarray(z0, float)
+            z0 = np.clip(z0, lo, hi)
+            x = np.concatenate([z0, np.minimum(self._extra_start(z0), self._epigraph_upper())])
         p, active = self.initial_parameters()
         history = {"obj": [], "inf_pr": [], "inf_du": []}
         iterations, rounds, evaluations = 0, 0, 1 if self._extra else 0  # the epigraph start is one evaluation
         max_rounds = self.spare if max_rounds is None else max_rounds
         status, success, message = "not run", False, ""
         ev = None
-        profile = {"ipopt_calls": 0, "exact_checks": 0, "exact_check_s": 0.0}
+        profile = {"ipopt_calls": 0, "warm_starts": 0, "warm_start_failures": 0, "exact_checks": 0,
+                   "exact_check_s": 0.0}
+        solution = {}
         while True:
             lbg, ubg = self._bounds_for(active)
             try:
                 with _interruptible(self._stop):  # Ctrl-C stops IPOPT and raises KeyboardInterrupt
                     self._stop.on_iteration = on_iteration
                     try:
-                        sol = self.solver(x0=x, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+                        sol, stats = None, {}
+                        if warm is not None:
+                            profile["warm_starts"] += 1
+                            try:
+                                sol = self.warm_solver(x0=x, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **warm)
+                                stats = self.warm_solver.stats()
+                            except RuntimeError:
+                                sol = None
+                            infeasible = stats.get("return_status") == "Infeasible_Problem_Detected"
+                            if sol is None or not (stats.get("success", False) or infeasible):
+                                profile["warm_start_failures"] += 1
+                                iterations += int(stats.get("iter_count", 0))
+                                sol = None
+                        if sol is None:
+                            sol = self.solver(x0=x, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+                            stats = self.solver.stats()
                     finally:
                         self._stop.on_iteration = None
-                    stats = self.solver.stats()
             except RuntimeError as exc:  # evaluation errors inside IPOPT
                 status, success, message = "solver_error", False, str(exc).splitlines()[0]
                 break
             x = np.array(sol["x"]).ravel()
+            solution = {"x": x.copy(), "lam_x": np.array(sol["lam_x"]).ravel(), "lam_g": np.array(sol["lam_g"]).ravel()}
+            warm = {"lam_x0": solution["lam_x"], "lam_g0": solution["lam_g"]} if self.WARM_EXCHANGE else None
             status, success = stats.get("return_status", "unknown"), bool(stats.get("success", False))
             iterations += int(stats.get("iter_count", 0))
             evaluations += 1 + sum(int(stats.get(k, 0)) for k in ("n_call_nlp_f", "n_call_nlp_g", "n_call_nlp_grad_f",
@@ -1664,6 +1745,7 @@ class CoDesignProblem:
             for key in history:
                 history[key] += list(it.get(key, []))
             profile["ipopt_calls"] += 1
+            profile.setdefault("iterations_per_call", []).append(int(stats.get("iter_count", 0)))
             for key, value in stats.items():
                 if key.startswith("t_wall_") and isinstance(value, (int, float)):
                     profile[key[2:] + "_s"] = profile.get(key[2:] + "_s", 0.0) + float(value)
@@ -1676,6 +1758,10 @@ class CoDesignProblem:
                 message = refused
                 break
             if ev.feasible or rounds >= max_rounds:
+                break
+            if status == "Infeasible_Problem_Detected" and self.STOP_WHEN_INFEASIBLE:
+                # the sampled constraints are implied by the exact requirements, so more samples
+                # cannot make a locally infeasible problem feasible: no exchange round
                 break
             added = self._exchange(ev, p, active, z)
             if not added:
@@ -1698,14 +1784,15 @@ class CoDesignProblem:
         if ev is None:   # refused (a mechanism geometry): reported infeasible, without a design
             return OptimizationResult(values, None, math.nan, False, success, status, [], [], smooth, iterations,
                                       time.perf_counter() - t0, rounds, history, start, message, evaluations,
-                                      profile)
+                                      profile, solution)
         active_names = [r.name for r in ev.requirements if _is_active(r)]
         if not ev.feasible and not message:
             failing = [r.name for r in ev.requirements if not r.passed]
             message = "exact checks fail: " + ", ".join(failing)
         return OptimizationResult(values, design, self.exact_objective(ev, z), ev.feasible, success, status,
                                   ev.requirements, active_names, smooth, iterations,
-                                  time.perf_counter() - t0, rounds, history, start, message, evaluations, profile)
+                                  time.perf_counter() - t0, rounds, history, start, message, evaluations, profile,
+                                  solution)
 
     def _exact(self, z):
         """(design, evaluation, "") at a scaled vector, or (None, None, why) when the design is
@@ -1858,6 +1945,85 @@ class CoDesignProblem:
                     self._slot_designs[len(self.scenarios) - 1] = self.uncertainty.with_keys(self.design, factors)
                     self._build(self._ipopt_options)
         return added
+
+    # -- batched seeds ------------------------------------------------------------------------
+
+    def scan(self, points, seed=0, bounds=None):
+        """Evaluate random points of the box with the batched evaluator, for starts.
+
+        Parameters
+        ----------
+        points : int
+            Designs, uniform in the scaled bounds.
+        seed : int
+        bounds : (ndarray, ndarray), optional
+            Scaled bounds; the variables' by default.
+
+        Returns
+        -------
+        dict or None
+            ``"z"`` (points, n) scaled vectors, ``"values"`` requirement name to its values,
+            ``"variables"`` variable name to the mean physical value; None when the batched
+            evaluator cannot carry the variables (geometry variables) or the design has an
+            uncertainty box.
+        """
+        from .batch import evaluate_batch, inputs_from_designs
+
+        if any(v.name in GEOMETRY_VARIABLES for v in self.variables) or self.scenario_slots:
+            return None
+        lo, hi = self.bounds() if bounds is None else bounds
+        rng = np.random.default_rng(seed)
+        Z = lo + rng.uniform(0.0, 1.0, (int(points), len(lo))) * (hi - lo)
+        designs = [self.design_at(z) for z in Z]
+        res = evaluate_batch(self.design, inputs_from_designs(self.design, designs))
+        layout, _ = self.variable_layout()
+        variables = {name: np.array([np.mean(v.from_scaled(z[sl])) for z in Z]) for name, (v, sl) in layout.items()}
+        return {"z": Z, "values": res.requirement_values(), "variables": variables}
+
+    def seeds(self, scan, count=1, bounds=None, min_distance=0.1):
+        """The best feasible points of a :meth:`scan` under the current requirement set, as starts.
+
+        Parameters
+        ----------
+        scan : dict
+        count : int
+            Seeds at most.
+        bounds : (ndarray, ndarray), optional
+            Scaled bounds a seed must lie in (an epsilon level on a variable).
+        min_distance : float
+            Least scaled distance between two seeds, as a fraction of the box's diagonal, so
+            that the seeds are distinct starts.
+
+        Returns
+        -------
+        list of ndarray
+            Best exact objective first (by the batched evaluator); empty when no scanned point
+            is feasible.
+        """
+        if scan is None:
+            return []
+        Z, values = scan["z"], scan["values"]
+        ok = np.ones(len(Z), bool)
+        for r in requirement_set(self.req):
+            ok &= np.asarray(r.passed(values[r.name]), bool)
+        if bounds is not None:
+            ok &= np.all((Z >= bounds[0] - 1e-12) & (Z <= bounds[1] + 1e-12), axis=1)
+        q = self.objective.quantity
+        if q in VARIABLES:
+            f = scan["variables"][q]
+        else:
+            f = group_worst(self.req, values, q)
+        f = -f if self.objective.sense == "max" else f
+        order = [i for i in np.argsort(f) if ok[i] and np.isfinite(f[i])]
+        lo, hi = self.bounds()
+        diag = float(np.linalg.norm(hi - lo))
+        out = []
+        for i in order:
+            if all(np.linalg.norm(Z[i] - z) > min_distance * diag for z in out):
+                out.append(Z[i].copy())
+            if len(out) >= count:
+                break
+        return out
 
     def solve_multistart(self, starts=3, seed=0):
         """Solve from the base design and from ``starts - 1`` random points in the bounds.

@@ -138,7 +138,7 @@ def epsilon_value(name, result):
     return float(np.mean(result.values[name]))
 
 
-def solve_front(problem, epsilon, levels, sense, starts=2, seed=0, quiet=True):
+def solve_front(problem, epsilon, levels, sense, starts=2, seed=0, quiet=True, scan=0, warm_start=False):
     """Solve the epsilon-constraint problems, one per level.
 
     Parameters
@@ -152,8 +152,16 @@ def solve_front(problem, epsilon, levels, sense, starts=2, seed=0, quiet=True):
     sense : {"min", "max"}
         Sense of the epsilon quantity: the level is an upper (``"min"``) or lower bound.
     starts : int
-        Starts per level, in this order: the previous optimum, for a variable epsilon the base
-        design with the variable on the level, the base design, then random points.
+        Starts per level, in this order: the previous optimum, the best feasible design of the
+        batched scan (``scan``), for a variable epsilon the base design with the variable on the
+        level, the base design, then random points.
+    scan : int
+        Designs of a batched scan of the box (:meth:`~vipopt.optimize.CoDesignProblem.scan`),
+        evaluated once; at each level the best one that meets every requirement and the level is
+        a start. 0: no scan.
+    warm_start : bool
+        Start from the previous level's IPOPT point and multipliers on the warm-start solver
+        (:attr:`~vipopt.optimize.CoDesignProblem.warm_solver`) instead of cold from its design.
 
     Returns
     -------
@@ -173,7 +181,8 @@ def solve_front(problem, epsilon, levels, sense, starts=2, seed=0, quiet=True):
     order = sorted(levels, reverse=(sense == "min"))  # loosest first
     rng = np.random.default_rng(seed)
     sign = -1.0 if problem.objective.sense == "max" else 1.0
-    out, previous = [], None
+    out, previous, previous_solution = [], None, None
+    scanned = problem.scan(scan, seed) if scan else None
     for level in progress(order, quiet, "epsilon levels", unit="levels"):
         blo, bhi = lo.copy(), hi.copy()
         if kind == "requirement":
@@ -184,17 +193,22 @@ def solve_front(problem, epsilon, levels, sense, starts=2, seed=0, quiet=True):
                 bhi[sl] = var.to_scaled(level)
             else:
                 blo[sl] = var.to_scaled(level)
-        z0s = ([previous] if previous is not None else []) + [problem.scaled_start()]
+        seeds = problem.seeds(scanned, 1, (blo, bhi))
+        z0s = ([previous] if previous is not None else []) + seeds + [problem.scaled_start()]
         if kind == "variable":  # and a start with the epsilon variable on its new bound
             z_b = np.clip(z0s[-1].copy(), blo, bhi)
             z_b[sl] = var.to_scaled(level)
-            z0s.insert(1 if previous is not None else 0, z_b)
+            z0s.insert(len(z0s) - 1, z_b)
         z0s += [blo + rng.uniform(0.1, 0.9, len(blo)) * (bhi - blo) for _ in range(max(starts - len(z0s), 0))]
-        results = [problem.solve(z0, start=i, bounds=(blo, bhi)) for i, z0 in enumerate(z0s[:max(starts, 1)])]
+        warm = [previous_solution if (warm_start and previous is not None and i == 0) else None
+                for i in range(len(z0s))]
+        results = [problem.solve(z0, start=i, bounds=(blo, bhi), warm_start=w)
+                   for i, (z0, w) in enumerate(zip(z0s[:max(starts, 1)], warm))]
         feasible = [r for r in results if r.feasible]
         best = min(feasible, key=lambda r: sign * r.objective) if feasible else results[0]
         if feasible:
             previous = np.clip(problem.scaled_start(best.design), blo, bhi)
+            previous_solution = best.solution or None
         out.append((float(level), best, results, (blo, bhi)))
     # second pass: a design found at one level that meets another level's epsilon bound is a
     # feasible start there; re-solve from it where it is better (the local optimiser can stop in
@@ -308,9 +322,16 @@ def run_nsga2(design, variables, objective, epsilon, sense, levels, budget, popu
 
     n_gen = max(int(math.ceil(budget / population)), 2)
     t0 = time.perf_counter()
-    res = minimize(_VIP(), NSGA2(pop_size=population), ("n_gen", n_gen), seed=seed, verbose=False)
+    ends = []
+
+    def _record(algorithm):   # the wall time at which each generation's evaluations were done
+        ends.append(time.perf_counter() - t0)
+
+    res = minimize(_VIP(), NSGA2(pop_size=population), ("n_gen", n_gen), seed=seed, verbose=False, callback=_record)
     wall = time.perf_counter() - t0
     table = pd.concat(evaluated, ignore_index=True)
+    #: seconds from the start to the end of each generation (the table's ``generation``), for traces
+    table.attrs["generation_end_s"] = ends
     table.insert(0, "generation", np.concatenate([np.full(len(t), g) for g, t in enumerate(evaluated)]))
     return table, wall, int(res.algorithm.evaluator.n_eval)
 

@@ -26,7 +26,7 @@ from ..optimize import HESSIANS, OBJECTIVES, CoDesignProblem, ipopt_hessian_opti
 from ..plots import new_figure
 from ..requirements import evaluate
 from ..schema import Field
-from .limits import MAX_SPARE_SLOTS, MAX_STARTS, OPTIMIZER_START
+from .limits import DESIGN_EVALUATION, MAX_DESIGN_EVALUATIONS, MAX_SPARE_SLOTS, MAX_STARTS, OPTIMIZER_START
 from .report import progress, verdict, write_csv
 from .variables import parse_codesign_options
 
@@ -41,6 +41,9 @@ OPTIONS = (
     Field("starts", "int", 3, "positive", maximum=MAX_STARTS, cost=OPTIMIZER_START,
           doc='IPOPT starts: the design itself, then random points within the bounds.'),
     Field("seed", "int", 0, "nonnegative", maximum=2 ** 63 - 1, doc='Seed of the random starts.'),
+    Field("start_scan", "int", 0, "nonnegative", maximum=MAX_DESIGN_EVALUATIONS, cost=DESIGN_EVALUATION,
+          doc='Designs of a batched scan of the box: the starts after the design itself are its best feasible '
+              'designs, distinct (random points where too few are feasible). 0: random starts.'),
     Field("gain_margin_band_min_hz", "number", 0.6, "positive",
           doc='Lowest frequency of the gain-margin constraint samples in the solver.'),
     Field("hessian", "string", "exact", choices=HESSIANS,
@@ -99,7 +102,9 @@ def _solve_starts(design, variables, o, quiet):
                               spare_slots=o["spare_slots"], ipopt_options=ipopt_hessian_options(o["hessian"]))
     lo, hi = problem.bounds()
     rng = np.random.default_rng(o["seed"])
-    starts = [problem.scaled_start()] + [lo + rng.uniform(0.1, 0.9, len(lo)) * (hi - lo) for _ in range(o["starts"] - 1)]
+    seeds = problem.seeds(problem.scan(o["start_scan"], o["seed"]), o["starts"] - 1) if o["start_scan"] else []
+    starts = ([problem.scaled_start()] + seeds[:o["starts"] - 1]
+              + [lo + rng.uniform(0.1, 0.9, len(lo)) * (hi - lo) for _ in range(o["starts"] - 1 - len(seeds))])
     results = []
     for i, z0 in enumerate(progress(starts, quiet, "starts", unit="starts")):
         with progress(None, quiet, "IPOPT", unit="iterations") as iterations:

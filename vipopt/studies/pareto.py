@@ -26,7 +26,7 @@ import pandas as pd
 
 from ..design_io import design_to_toml
 from ..errors import DesignError
-from ..optimize import HESSIANS, OBJECTIVES, CoDesignProblem, ipopt_hessian_options
+from ..optimize import HESSIANS, OBJECTIVES, CoDesignProblem, ipopt_hessian_options, profile_totals
 from ..pareto import (EPSILON_QUANTITIES, dominated_count, epsilon_value, finite, gaps_to_front, hypervolume_2d,
                       minimised, natural_units, nondominated, run_nsga2, solve_front)
 from ..plots import axis_label, new_figure
@@ -54,6 +54,12 @@ OPTIONS = (
     Field("starts", "int", 2, "positive", maximum=MAX_STARTS, cost=OPTIMIZER_START,
           doc='IPOPT starts per level.'),
     Field("seed", "int", 0, "nonnegative", maximum=2 ** 63 - 1, doc='Seed of the random starts and of NSGA-II.'),
+    Field("start_scan", "int", 0, "nonnegative", maximum=MAX_DESIGN_EVALUATIONS, cost=DESIGN_EVALUATION,
+          doc='Designs of a batched scan of the box, evaluated once; at each level the best that meets every '
+              'requirement and the level is a start (after the previous level\'s optimum). 0: no scan.'),
+    Field("warm_start", "bool", False,
+          doc='Start each level from the previous level\'s IPOPT point and multipliers (warm), instead of cold '
+              'from its design.'),
     Field("compare_nsga2", "bool", False,
           doc='Also run NSGA-II (pymoo) on the batched evaluator and compare the fronts.'),
     Field("nsga2_population", "int", 40, "positive", maximum=MAX_POPULATION, cost=DESIGN_EVALUATION,
@@ -229,7 +235,8 @@ def _epsilon_front(design, variables, o, sense, quiet):
     objective_column, obj_sense = OBJECTIVES[o["objective"]].column, OBJECTIVES[o["objective"]].sense
     problem = CoDesignProblem(design, variables, o["objective"], gain_margin_band_min_hz=o["gain_margin_band_min_hz"],
                               spare_slots=o["spare_slots"], ipopt_options=ipopt_hessian_options(o["hessian"]))
-    front = solve_front(problem, o["epsilon"], o["epsilon_values"], sense, o["starts"], o["seed"], quiet)
+    front = solve_front(problem, o["epsilon"], o["epsilon_values"], sense, o["starts"], o["seed"], quiet,
+                        scan=o["start_scan"], warm_start=o["warm_start"])
     table = _front_table(front, o, objective_column)
     F = finite(np.column_stack([minimised(table[objective_column], obj_sense),
                                  minimised(table[EPSILON_QUANTITIES[o["epsilon"]].column], sense)]))
@@ -261,6 +268,7 @@ def run(study, out, quiet):
             "objective_sense": obj_sense, "epsilon": o["epsilon"], "epsilon_column": eps_column,
             "epsilon_sense": sense}
     info = {"solver": {"build_time_s": problem.build_time_s, "wall_time_s": eps_wall, "evaluations": eps_evals,
+                       "profile": profile_totals([r for _, _, rs in front for r in rs]),
                        "levels": [{"level": lv, "status": b.status, "success": b.success, "feasible": b.feasible}
                                   for lv, b, _ in front]}, **meta}
     nsga = None
