@@ -132,6 +132,10 @@ def test_infeasible_requirement_set_is_reported_not_raised():
     assert not res.feasible
     assert res.status and "isolation" in res.message
     assert not evaluate(res.design).feasible
+    # IPOPT finds the sampled problem infeasible: no exchange round follows (more samples of
+    # requirements that imply them cannot make it feasible); before, six rounds ran in vain
+    assert res.status == "Infeasible_Problem_Detected"
+    assert res.exchange_rounds == 0 and res.profile["ipopt_calls"] == 1
 
 
 def test_no_returned_feasible_design_fails_the_exact_checks(problem):
