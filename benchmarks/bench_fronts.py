@@ -92,7 +92,7 @@ def _problem(study, o=None):
 
 def _split(profile, iterations):
     """IPOPT's time by callback, its own, and the exact checks (s), per iteration (ms)."""
-    total = profile.get("wall_total_s", 0.0)
+    total = profile.get("ipopt_wall_s", 0.0)
     parts = {"objective": profile.get("wall_nlp_f_s", 0.0) + profile.get("wall_nlp_grad_f_s", 0.0),
              "constraints": profile.get("wall_nlp_g_s", 0.0), "jacobian": profile.get("wall_nlp_jac_g_s", 0.0),
              "hessian": profile.get("wall_nlp_hess_l_s", 0.0)}
@@ -316,7 +316,8 @@ def _markdown(report, args):
                          f"{r['objective']:.10g} |")
         a, b = report["formulation"]
         lines += ["", f"Solve {a['solve_s'] / b['solve_s']:.2f}x faster, "
-                  f"{a['ms_per_iteration'] / b['ms_per_iteration']:.2f}x per iteration.", ""]
+                  f"{a['ms_per_iteration'] / max(b['ms_per_iteration'], 1e-300):.2f}x per iteration, "
+                  f"Hessian {a['hessian_s'] / max(b['hessian_s'], 1e-300):.2f}x.", ""]
     if "codesign" in report:
         lines += ["## studies/codesign.toml (goal: 10 s)", "",
                   "| variant | wall (s) | starts | iterations | exchange rounds | Hessian (s) | exact checks (s) | "

@@ -762,8 +762,8 @@ class OptimizationResult:
         Model evaluations over all rounds: IPOPT's calls of the objective, the constraints and
         their first and second derivatives, plus one exact check per round.
     profile : dict
-        Where the time went, summed over the rounds: ``ipopt_calls``, IPOPT's wall times
-        (``wall_total_s``, ``wall_nlp_f_s``, ``wall_nlp_g_s``, ``wall_nlp_grad_f_s``,
+        Where the time went, summed over the rounds: ``ipopt_calls``, ``ipopt_wall_s`` (the
+        solver calls' wall time), IPOPT's callback wall times (``wall_nlp_f_s``, ``wall_nlp_g_s``, ``wall_nlp_grad_f_s``,
         ``wall_nlp_jac_g_s``, ``wall_nlp_hess_l_s``, as CasADi reports them), ``exact_checks``
         and ``exact_check_s`` (the exact re-verification of each round's point), ``warm_starts``
         and ``warm_start_failures`` (warm rounds solved again cold).
@@ -1715,6 +1715,9 @@ class CoDesignProblem:
                     try:
                         sol, stats = None, {}
                         if warm is not None:
+                            self.warm_solver   # built on first use, outside the timed solve
+                        t_ipopt = time.perf_counter()
+                        if warm is not None:
                             profile["warm_starts"] += 1
                             try:
                                 sol = self.warm_solver(x0=x, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **warm)
@@ -1729,6 +1732,7 @@ class CoDesignProblem:
                         if sol is None:
                             sol = self.solver(x0=x, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
                             stats = self.solver.stats()
+                        profile["ipopt_wall_s"] = profile.get("ipopt_wall_s", 0.0) + time.perf_counter() - t_ipopt
                     finally:
                         self._stop.on_iteration = None
             except RuntimeError as exc:  # evaluation errors inside IPOPT
