@@ -237,7 +237,7 @@ def bench_front(dense_levels):
             "nsga2_time_to_its_final_hypervolume_s": reach_nsga}
 
 
-def bench_studies(names, keep=None):
+def bench_studies(names, keep=None, baseline=None):
     from vipopt.studies.spec import load_study, run_study
 
     rows = []
@@ -250,7 +250,17 @@ def bench_studies(names, keep=None):
             wall = time.perf_counter() - t0
             info = json.loads((Path(where) / study.name / "run.json").read_text())
         committed = json.loads((ROOT / "results" / name / "run.json").read_text()).get("wall_time_s")
+        before = None
+        if baseline:   # the run record at an earlier commit, for the before/after table
+            import subprocess
+
+            try:
+                before = json.loads(subprocess.run(["git", "show", f"{baseline}:results/{name}/run.json"], cwd=ROOT,
+                                                   capture_output=True, text=True, check=True).stdout)["wall_time_s"]
+            except (subprocess.CalledProcessError, OSError, KeyError, ValueError):
+                before = None
         rows.append({"study": name, "wall_time_s": wall, "committed_wall_time_s": committed,
+                     "baseline_wall_time_s": before,
                      "verdict": info.get("verdict", {}).get("text"), "solver_profile": info.get("solver", {}).get(
                          "profile")})
     return rows
@@ -262,6 +272,8 @@ def main(argv=None):
     parser.add_argument("--studies", default=",".join(("codesign", "attitude_loop") + PARETO_STUDIES))
     parser.add_argument("--repeat", type=int, default=2, help="formulation rounds, fastest kept (default 2)")
     parser.add_argument("--dense-levels", type=int, default=33)
+    parser.add_argument("--baseline", default="3b5a7cd", help="commit whose results/<study>/run.json wall times "
+                        "are the 'before' column (default: 3b5a7cd, before this benchmark's changes)")
     parser.add_argument("--keep", default=None, help="write the study runs' results here (default: a temporary "
                         "folder, removed)")
     parser.add_argument("--out", default=str(ROOT / "results" / "benchmarks"))
@@ -278,7 +290,8 @@ def main(argv=None):
     if "front" in parts:
         report["front"] = bench_front(args.dense_levels)
     if "studies" in parts:
-        report["studies"] = bench_studies([s for s in args.studies.split(",") if s], args.keep)
+        report["studies"] = bench_studies([s for s in args.studies.split(",") if s], args.keep, args.baseline)
+        report["baseline_commit"] = args.baseline
     report["load_average_after"] = os.getloadavg()[0]
     report["wall_time_s"] = time.perf_counter() - t_all
     out = Path(args.out)
@@ -355,11 +368,14 @@ def _markdown(report, args):
         lines.append("")
     if "studies" in report:
         lines += ["## Study runs (`vipopt run`, this process)", "",
-                  "| study | wall (s) | committed run.json (s) | IPOPT solves | iterations | exchange rounds | verdict |",
-                  "|---|---|---|---|---|---|---|"]
+                  f"'before': the wall time in results/<study>/run.json at commit {report.get('baseline_commit')} "
+                  "(recorded on this machine, partly under load); 'committed': the run.json in the working tree.", "",
+                  "| study | wall (s) | before (s) | committed run.json (s) | IPOPT solves | iterations | exchange rounds | "
+                  "verdict |", "|---|---|---|---|---|---|---|---|"]
         for r in report["studies"]:
             p = r.get("solver_profile") or {}
-            lines.append(f"| {r['study']} | {r['wall_time_s']:.1f} | {_fmt(r['committed_wall_time_s'], '.0f')} | "
+            lines.append(f"| {r['study']} | {r['wall_time_s']:.1f} | {_fmt(r.get('baseline_wall_time_s'), '.0f')} | "
+                         f"{_fmt(r['committed_wall_time_s'], '.0f')} | "
                          f"{p.get('solves', '-')} | {p.get('iterations', '-')} | {p.get('exchange_rounds', '-')} | "
                          f"{r['verdict']} |")
         lines.append("")

@@ -22,7 +22,7 @@ import pandas as pd
 
 from ..design_io import design_to_toml
 from ..errors import DesignError
-from ..optimize import HESSIANS, OBJECTIVES, CoDesignProblem, ipopt_hessian_options
+from ..optimize import HESSIANS, OBJECTIVES, CoDesignProblem, ipopt_hessian_options, profile_totals
 from ..plots import new_figure
 from ..requirements import evaluate
 from ..schema import Field
@@ -179,7 +179,8 @@ def run(study, out, quiet):
         return {"build_time_s": problem_.build_time_s,
                 "starts": [{"start": r.start, "status": r.status, "success": r.success, "feasible": r.feasible,
                             "iterations": r.iterations, "exchange_rounds": r.exchange_rounds,
-                            "wall_time_s": r.wall_time_s} for r in results_]}
+                            "wall_time_s": r.wall_time_s} for r in results_],
+                "profile": profile_totals(results_)}
 
     info = {"verdict": verdict(text, best is not None), "solver": solver_info(problem, results),
             "feasible_optimum_found": best is not None, "study": study.name, "objective": o["objective"]}
