@@ -25,6 +25,11 @@ front
 studies
     ``vipopt run`` of each study into a temporary folder: its wall time against the committed
     results/<study>/run.json.
+
+Not in the script, tried once by hand: CasADi's ``jit`` (``compiler = "shell"``, gcc -O1, CasADi's
+QR, since LAPACK LU has no generated C) on the codesign NLP wrote 22 MB of C (489,000 lines) that
+had not compiled after 300 s, against a 0.9 s build; code generation would need a cache of the
+compiled solver across runs to pay.
 """
 
 import os
