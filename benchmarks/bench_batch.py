@@ -136,7 +136,8 @@ def main(argv=None):
     t_batch, cpu_batch, batch = timed(lambda: evaluate_batch(base, inputs))
     rate_batch = args.designs / t_batch
 
-    stages = stage_times(base, inputs, repeat=args.repeat)
+    with np.errstate(divide="ignore", invalid="ignore"):   # as evaluate_batch runs them
+        stages = stage_times(base, inputs, repeat=args.repeat)
     floor_s = stages["eig: flexible"] + stages["eig: closed loop"]
 
     grid = np.geomspace(1e-3, 1e4, 1000)
