@@ -64,7 +64,9 @@ def _run_cli(argv, capsys):
     return code
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+# 12 mutated files a run (25 before the suite's 3-minute budget); tests/test_corpus.py replays a
+# fixed sample of 120 mutations every run and all 1200 with -m slow
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow,
                                                                   HealthCheck.function_scoped_fixture])
 @given(data=st.data(), target=st.sampled_from(["design", "sweep", "boundary"]))
 def test_mutated_files_never_traceback_and_bad_ones_write_nothing(tmp_path_factory, capsys, data, target):

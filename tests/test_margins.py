@@ -258,11 +258,13 @@ def _with_modes(design, modes, ratio=1.12):
     return design.replace(arrays=tuple(arrays))
 
 
-@pytest.mark.parametrize("loop_model", ["coupled", pytest.param("cascade", marks=pytest.mark.slow)])
-def test_large_models_use_the_verified_modal_plant_and_keep_their_margins(loop_model):
+@pytest.mark.parametrize("loop_model", ["coupled", "cascade"])
+def test_large_models_use_the_verified_modal_plant_and_keep_their_margins(loop_model, monkeypatch):
     """From statespace.MODAL_MIN_STATES flexible states the continuous plant is evaluated in modal form
-    once it agrees with the dense solve; the margins equal the dense path's to 1e-12. The paper's
-    model keeps the dense solve, and a failed check falls back to it bit for bit."""
+    once it agrees with the dense solve: on a 120-state model it equals the dense plant to 1e-10.
+    With the threshold lowered to the paper's 30 states (so that the dense margins stay cheap), the
+    margins equal the dense path's to 1e-12 and a failed check falls back to it bit for bit; at the
+    default threshold the paper's model keeps the dense solve."""
     import dataclasses
 
     import vipopt.statespace as statespace
@@ -273,44 +275,46 @@ def test_large_models_use_the_verified_modal_plant_and_keep_their_margins(loop_m
     big = _with_modes(base, 18)                        # 120 flexible states
     loop = AttitudeLoop(big)
     assert loop._flexible_realisation[0].shape[0] >= statespace.MODAL_MIN_STATES
-    fast = loop.all_margins()
-    assert loop._modal_plant
     w = 2 * np.pi * np.geomspace(0.01, 300.0, 200)
+    loop.plant_response(w)
+    assert loop._modal_plant
     dense = loop._dense_flexible_plant(w)
     assert np.abs(loop._modal_plant(w) - dense).max() <= 1e-10 * np.abs(dense).max()
-    slow_loop = AttitudeLoop(big)
-    slow_loop._modal_plant = False                     # the dense solve throughout
-    slow = slow_loop.all_margins()
+    small = AttitudeLoop(base)
+    slow = small.all_margins()
+    assert small._modal_plant is False
+    monkeypatch.setattr(statespace, "MODAL_MIN_STATES", 30)
+    modal = AttitudeLoop(base)
+    fast = modal.all_margins()
+    assert modal._modal_plant
     for axis in "xyz":
         for field in ("gain_margin_db", "phase_margin_deg", "gain_crossover_hz", "phase_crossover_hz", "bandwidth_hz"):
             a, b = getattr(fast[axis], field), getattr(slow[axis], field)
             assert a == pytest.approx(b, rel=1e-12, abs=1e-12), (axis, field)
-    small = AttitudeLoop(base)
-    small.all_margins()
-    assert small._modal_plant is False
-    old = statespace.MODAL_RTOL
-    try:
-        statespace.MODAL_RTOL = 0.0                    # no modal form passes: the dense solve, exactly
-        refused = AttitudeLoop(big)
-        assert refused.all_margins() == slow and refused._modal_plant is False
-    finally:
-        statespace.MODAL_RTOL = old
+    monkeypatch.setattr(statespace, "MODAL_RTOL", 0.0)  # no modal form passes: the dense solve, exactly
+    refused = AttitudeLoop(base)
+    assert refused.all_margins() == slow and refused._modal_plant is False
 
 
-def test_large_sampled_loops_use_the_verified_modal_zoh_and_keep_their_margins():
+def test_large_sampled_loops_use_the_verified_modal_zoh_and_keep_their_margins(monkeypatch):
     """A sampled coupled loop on a large model takes the flexible part's ZOH in modal form,
     sum_k (C v_k) psi_k (u_k^T B) / ((z - 1) - expm1(lambda_k T)), once it agrees with the dense
     solve: it equals C (zI - Phi_f)^-1 Gamma_f of the matrix ZOH, and the margins equal the dense
-    path's. The block-by-block dense solve equals the whole grid at once bit for bit."""
+    path's. The block-by-block dense solve equals the whole grid at once bit for bit. (The modal
+    threshold is lowered to the paper's 30 states here, so that the dense margins stay cheap.)"""
     import dataclasses
 
     import vipopt.margins as margins
+    import vipopt.statespace as statespace
     from vipopt.design import paper_design
 
     base = paper_design()
-    big = _with_modes(base, 18)
-    big = big.replace(controller=dataclasses.replace(big.controller, control_period_s=0.01))
-    loop = AttitudeLoop(big)
+    sampled = base.replace(controller=dataclasses.replace(base.controller, control_period_s=0.01))
+    small = AttitudeLoop(sampled)
+    small.all_margins()
+    assert small._sampled_modal_plant is False          # below MODAL_MIN_STATES: the dense solve
+    monkeypatch.setattr(statespace, "MODAL_MIN_STATES", 30)
+    loop = AttitudeLoop(sampled)
     fast = loop.all_margins()
     assert loop._sampled_modal_plant
     T = 0.01
@@ -322,14 +326,12 @@ def test_large_sampled_loops_use_the_verified_modal_zoh_and_keep_their_margins()
                                 np.broadcast_to(Gam, (len(w),) + Gam.shape))
     assert np.array_equal(margins._dense_sampled(zm1, Phi, Gam, C), whole)
     assert np.abs(loop._sampled_modal_plant(zm1) - whole).max() <= 1e-10 * np.abs(whole).max()
-    slow_loop = AttitudeLoop(big)
-    slow_loop._sampled_modal_plant = False
-    slow = slow_loop.all_margins()
+    slow = small.all_margins()
     for axis in "xyz":
         for field in ("gain_margin_db", "phase_margin_deg", "gain_crossover_hz", "phase_crossover_hz", "bandwidth_hz"):
             a, b = getattr(fast[axis], field), getattr(slow[axis], field)
             assert a == pytest.approx(b, rel=1e-9, abs=1e-12), (axis, field)
-    # the paper's model keeps the dense solve
-    small = AttitudeLoop(base.replace(controller=dataclasses.replace(base.controller, control_period_s=0.01)))
-    small.all_margins()
-    assert small._sampled_modal_plant is False
+    # a failed check falls back to the dense solve, exactly
+    monkeypatch.setattr(statespace, "MODAL_RTOL", 0.0)
+    refused = AttitudeLoop(sampled)
+    assert refused.all_margins() == slow and refused._sampled_modal_plant is False

@@ -117,9 +117,21 @@ def test_one_variable_optimum_matches_a_dense_scan():
                            objective="min_array_damping")
     res = prob.solve()
     assert res.feasible
+    # the scan on the batched path (equal to the single path: test_batch.py), its verdict change
+    # confirmed on the single path at both of its points
+    from vipopt.batch import BatchInputs, evaluate_batch
+
+    base = paper_design()
     zetas = np.linspace(0.012, 0.018, 61)
-    feasible = [z for z in zetas if evaluate(paper_design().with_arrays(damping_ratio=z)).feasible]
-    z_scan = min(feasible)
+    n = len(zetas)
+    scan = evaluate_batch(base, BatchInputs(np.full((n, 6), base.struts.stiffness_n_per_m),
+                                            np.full((n, 6), base.struts.damping_n_s_per_m),
+                                            np.full(n, base.arrays[0].frequencies_hz[0]), zetas))
+    k = int(np.argmax(scan.feasible))
+    assert scan.feasible[k] and not scan.feasible[k - 1] and scan.feasible[k:].all()
+    assert evaluate(base.with_arrays(damping_ratio=zetas[k])).feasible
+    assert not evaluate(base.with_arrays(damping_ratio=zetas[k - 1])).feasible
+    z_scan = zetas[k]
     spacing = zetas[1] - zetas[0]
     assert z_scan - spacing <= res.values["array_damping_ratio"] <= z_scan + 1e-9
 
@@ -138,6 +150,10 @@ def test_infeasible_requirement_set_is_reported_not_raised():
     assert res.exchange_rounds == 0 and res.profile["ipopt_calls"] == 1
 
 
+# slow: every single start's verdict against the exact path is also asserted in
+# test_maximise_the_smallest_gain_margin, test_infeasible_requirement_set_is_reported_not_raised and
+# tests/test_pareto.py; this one adds a two-start multistart on the three-variable problem
+@pytest.mark.slow
 def test_no_returned_feasible_design_fails_the_exact_checks(problem):
     best, results = problem.solve_multistart(starts=2, seed=3)
     for r in results:

@@ -138,11 +138,21 @@ def test_large_models_take_the_verified_modal_response_and_keep_their_requiremen
     assert fs._verified_modal()
     dense = fs.dense_response(w)
     assert np.abs(G - dense).max() <= 1e-10 * np.abs(dense).max()
-    # the same requirement values as with the dense solve throughout
-    dense_fs = FlexibleSystem(big)
-    dense_fs._modal_verified = False
-    for fast, slow in ((isolation_peaks(big, system=fs), isolation_peaks(big, system=dense_fs)),
-                       (torque_deviations(big, system=fs), torque_deviations(big, system=dense_fs))):
+    # the same requirement values as with the dense solve throughout (on the paper's model with
+    # the threshold lowered to its 30 states, so that the dense path stays cheap)
+    paper = build_model(base)
+    dense_fs = FlexibleSystem(paper)
+    assert dense_fs.modal_form() is None
+    old_min = statespace.MODAL_MIN_STATES
+    try:
+        statespace.MODAL_MIN_STATES = 30
+        modal_fs = FlexibleSystem(paper)
+        pairs = ((isolation_peaks(paper, system=modal_fs), isolation_peaks(paper, system=dense_fs)),
+                 (torque_deviations(paper, system=modal_fs), torque_deviations(paper, system=dense_fs)))
+        assert modal_fs._verified_modal()
+    finally:
+        statespace.MODAL_MIN_STATES = old_min
+    for fast, slow in pairs:
         for k in fast:
             for name, a in dataclasses.asdict(fast[k]).items():
                 b = getattr(slow[k], name)

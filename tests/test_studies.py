@@ -68,9 +68,12 @@ def _shrink(study):
 # tests/test_robust.py's (its pieces; the whole exchange is slow there too); here they run with -m slow
 # table1_controller runs shrunk in tests/test_table1_controller.py; of the pareto studies the
 # default suite runs pareto_isolation_gain_margin (with NSGA-II), the others are slow
+# sensitivity_chosen and paper_design_evaluation are the second study of their kind (sensitivity,
+# and fe_arrays with tests/test_cli.py's evaluate runs, run in the default suite)
 _SLOW_STUDIES = ("attitude_loop", "codesign_jitter", "robust_codesign", "codesign_control_structure",
                  "pareto_bandwidth_isolation", "table1_controller", "pareto_array_frequency_damping",
-                 "pareto_stiffness_isolation", "pareto_strut_models", "codesign_geometry")
+                 "pareto_stiffness_isolation", "pareto_strut_models", "codesign_geometry", "sensitivity_chosen",
+                 "paper_design_evaluation")
 
 
 @pytest.mark.parametrize("path", [pytest.param(p, marks=pytest.mark.slow) if p.stem in _SLOW_STUDIES else p
