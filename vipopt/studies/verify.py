@@ -126,7 +126,7 @@ def verify_boundary(study, reduced, out, info):
     def holds(t):
         return np.logical_and.reduce([t[r.pass_column].to_numpy(bool) for r in sel]) & (t["status"] == "ok").to_numpy()
 
-    h_red, h_full = holds(red_t), holds(full_t)
+    h_full = holds(full_t)
     k = len(a)
     reported = found[f"boundary_{search}"].to_numpy(float)
     at_lo = reported == lo  # the reported value is the feasible end of the bracket
