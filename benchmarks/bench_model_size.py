@@ -482,6 +482,13 @@ def main(argv=None):
     if max(load_before + load_after) > 1.5:
         lines += ["", f"Other jobs shared this {report['cpus']}-core machine during the run (load average up to "
                   f"{max(load_before + load_after):.1f}): the times are those of a busy machine, not a quiet one."]
+    lines += ["", "Why the batched path misses its goal at 3 x 30, and the next step: its cost per design grows as "
+              "about states^2 (slopes above), not states^3. Every visible lightly damped mode gets its anchor points "
+              "(up to 29 around each pole, `vipopt.batch._POLE_OFFSETS`), and every grid point sums over all 2n "
+              "poles, so the grids cost (modes x anchors) x poles per channel, beside the two O(states^3) "
+              "eigen-decompositions. The reduction halves the modes and cuts the cost 3x. Next: anchor only "
+              "the poles whose circle can reach a crossing level (a bound from the rest of the sum), and split each "
+              "sum into the poles near the point and a remainder bounded from the far ones."]
     lines += ["", "`vipopt check` of a design with `[reduction]` runs the reduced evaluation and then the full one "
               "(the re-check), so it costs the two single-path figures together; the reduced figure alone is what a "
               "study pays per evaluation before its final re-check."]
