@@ -447,6 +447,11 @@ def _bilinear_margins(m, period_s):
                        tuple(hz(f) for f in m.gain_crossovers_hz))
 
 
+def _z_minus_1(omega_rad_s, period_s):
+    """z - 1 at z = e^(jwT), as 2j sin(wT/2) e^(jwT/2): exact near z = 1."""
+    return 2j * np.sin(0.5 * omega_rad_s * period_s) * np.exp(0.5j * omega_rad_s * period_s)
+
+
 def _dense_sampled(zm1, Phi, Gam, C):
     """C (zI - Phi)^-1 Gam at z = 1 + zm1 (zm1 exact near z = 1), one dense solve per frequency,
     FlexibleSystem.FREQUENCY_BLOCK frequencies at a time (the whole grid at once is memory
@@ -548,7 +553,7 @@ class AttitudeLoop:
         w = np.atleast_1d(np.asarray(omega_rad_s, float))
         if self.law.sampled:
             T = self.law.period_s
-            zm1 = 2j * np.sin(0.5 * w * T) * np.exp(0.5j * w * T)        # z - 1, exact near z = 1
+            zm1 = _z_minus_1(w, T)
             with np.errstate(all="ignore"):
                 if self.loop_model == "coupled":   # + G T^2 (z + 1) / (2 (z - 1)^2)
                     P = (self._sampled_flexible_plant(zm1)
@@ -574,14 +579,9 @@ class AttitudeLoop:
             modal = self._fs.modal_form()
             if modal is not None:
                 modal = _SampledModalPlant(modal.with_outputs(C, TORQUE), self.law.period_s)
-                w_check = modal.continuous.check_frequencies()
-                T = self.law.period_s
-                z_check = 2j * np.sin(0.5 * w_check * T) * np.exp(0.5j * w_check * T)
-                dense, fast = _dense_sampled(z_check, Phi, Gam, C), modal(z_check)
-                scale = np.abs(dense).max(axis=(1, 2))
-                with np.errstate(invalid="ignore"):
-                    if np.all(np.abs(fast - dense).max(axis=(1, 2)) <= statespace.MODAL_RTOL * scale):
-                        self._sampled_modal_plant = modal
+                z_check = _z_minus_1(modal.continuous.check_frequencies(), self.law.period_s)
+                if statespace.responses_agree(modal(z_check), _dense_sampled(z_check, Phi, Gam, C)):
+                    self._sampled_modal_plant = modal
         if self._sampled_modal_plant:
             return self._sampled_modal_plant(zm1)
         return _dense_sampled(zm1, Phi, Gam, C)
@@ -600,11 +600,12 @@ class AttitudeLoop:
         if self._modal_plant is None:
             self._modal_plant = False
             A_f, B_f, C_f = self._flexible_realisation
-            if self._fs.modal_form() is not None:
+            decomposition = self._fs.modal_form()       # the model's one eigen-decomposition
+            if decomposition is not None:
                 nf = self.model.flexible_basis.shape[1]
                 C = (np.hstack([self._flex_out, np.zeros((3, A_f.shape[0] - nf))]) if self.loop_model == "coupled"
                      else C_f[TORQUE])
-                modal = self._fs.modal_form().with_outputs(C, TORQUE)   # the model's one decomposition
+                modal = decomposition.with_outputs(C, TORQUE)
                 w_check = modal.check_frequencies()
                 if modal.agrees(self._dense_flexible_plant(w_check), w_check):
                     self._modal_plant = modal

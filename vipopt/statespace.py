@@ -16,7 +16,7 @@ error and the tests check that:
 
 import numpy as np
 
-__all__ = ["frequency_response", "FlexibleSystem", "ModalResponse"]
+__all__ = ["frequency_response", "FlexibleSystem", "ModalResponse", "responses_agree"]
 
 #: Flexible states from which a model's responses are evaluated in modal form (one
 #: eigen-decomposition, then O(states) per frequency) instead of one dense solve per frequency,
@@ -69,12 +69,18 @@ class ModalResponse:
         return np.unique(np.concatenate([np.geomspace(1e-3, 1e4, 15), np.abs(lam[lam.imag > 0])]))
 
     def agrees(self, dense, w_check, rtol=None):
-        """Whether this response equals ``dense`` (rtol of its largest entry at each frequency)."""
-        rtol = MODAL_RTOL if rtol is None else rtol
-        d, f = dense, self(w_check)
-        scale = np.abs(d).max(axis=(1, 2))
-        with np.errstate(invalid="ignore"):
-            return bool(np.all(np.abs(f - d).max(axis=(1, 2)) <= rtol * scale))
+        """Whether this response equals ``dense`` at w_check (:func:`responses_agree`)."""
+        return responses_agree(self(w_check), dense, rtol)
+
+
+def responses_agree(fast, dense, rtol=None):
+    """Whether the responses ``fast`` and ``dense`` (shape (n_w, p, m)) agree at every frequency to
+    ``rtol`` (default MODAL_RTOL) of the dense response's largest entry there; a non-finite entry
+    disagrees."""
+    rtol = MODAL_RTOL if rtol is None else rtol
+    scale = np.abs(dense).max(axis=(1, 2))
+    with np.errstate(invalid="ignore"):
+        return bool(np.all(np.abs(fast - dense).max(axis=(1, 2)) <= rtol * scale))
 
 
 class FlexibleSystem:
@@ -113,7 +119,7 @@ class FlexibleSystem:
             self._modal_verified = False
             if modal is not None:
                 w_check = modal.check_frequencies()
-                if modal.agrees(self.dense_response(w_check, slice(None), slice(None)), w_check):
+                if modal.agrees(self.dense_response(w_check), w_check):
                     self._modal_verified = modal
         return self._modal_verified
 
